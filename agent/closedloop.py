@@ -1,0 +1,69 @@
+"""The closed loop of one robot, or of many at once: dynamics (2) under the laws (6), (9), (12), (13).
+
+The robot state is the 6-row array [X, Y, psiB, v, r, s] (one column per robot):
+inertial pose, forward speed, yaw rate and the path parameter of its virtual
+target.  `evaluate` is the one place where the laws are composed; the fleet
+simulator calls it on all robots with neighbour sums from the sparse Laplacian,
+and the robot process calls it on one robot with the latest values received.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+
+from agent.coordination import coordination_state, desired_speed, desired_speed_rate, disagreement
+from agent.frenet import frenet_errors
+from agent.pathfollowing import Gains, path_following, target_speed
+from agent.paths import PathSet
+from agent.speed import speed_force
+
+X, Y, PSI, V, R, S = range(6)
+STATE_ROWS = ("X", "Y", "psiB", "v", "r", "s")
+
+
+class Coordination(NamedTuple):
+    """Per-robot coordination parameters (arrays) and the fleet's speed profile of (13)."""
+
+    lam: np.ndarray
+    phi: np.ndarray
+    va_hat: float
+    vb_hat: float
+
+
+class Evaluation(NamedTuple):
+    """Everything the laws compute at one state; `deriv` is the state's time derivative."""
+
+    deriv: np.ndarray
+    x1: np.ndarray
+    y1: np.ndarray
+    psi1: np.ndarray
+    gamma: np.ndarray
+    u: np.ndarray
+    vd: np.ndarray
+    F: np.ndarray
+    N: np.ndarray
+    sdot: np.ndarray
+    V2: np.ndarray
+
+
+def evaluate(state: np.ndarray, paths: PathSet, gains: Gains, coord: Coordination,
+             degree: np.ndarray, neighbour_sum: np.ndarray) -> Evaluation:
+    """The closed-loop vector field at `state`.
+
+    `neighbour_sum[i]` is sum_j a_ij gamma_j over robot i's neighbours and `degree[i]`
+    their count: the only information robot i has about the others.
+    """
+    psiB, v, r, s = state[PSI], state[V], state[R], state[S]
+    f = paths.frame(s)
+    x1, y1, psi1 = frenet_errors(state[X], state[Y], psiB, f)
+    gamma = coordination_state(s, coord.lam, coord.phi)
+    u = disagreement(gamma, degree, neighbour_sum)
+    vd = desired_speed(u, coord.lam, coord.va_hat, coord.vb_hat)  # (13)
+    sdot_law = target_speed(x1, psi1, v, gains.k1)  # (6), needed by vd-dot before the torque
+    vd_dot = desired_speed_rate(u, sdot_law / coord.lam, degree, coord.lam, coord.va_hat, coord.vb_hat)
+    F = speed_force(v, vd, vd_dot, gains.k4)  # (12)
+    pf = path_following(x1, y1, psi1, v, r, F, f.cc, f.gc, f.hc, gains)  # (6), (9)
+    deriv = np.stack([v * np.cos(psiB), v * np.sin(psiB), r, F, pf.N, pf.sdot])  # (2)
+    return Evaluation(deriv, x1, y1, psi1, gamma, u, vd, F, pf.N, pf.sdot, pf.V2)

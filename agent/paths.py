@@ -1,0 +1,200 @@
+"""Path geometry, parametrised by arc length s.
+
+Every path gives, at s: the point p(s) = (px, py), the tangent angle psiF(s),
+the signed curvature cc(s) (positive when the path turns left), its derivative
+gc(s) = dcc/ds and the second derivative hc(s) = d2cc/ds2.  hc is needed by the
+exact psi-ddot-d of eq. (9) when Delta of eq. (4) varies along the path.
+
+All evaluations are vectorised: `PathSet.frame(s)` evaluates a heterogeneous
+fleet of paths at an array of s, one entry per robot, with no Python loop over
+robots (one numpy pass per kind of path).  s is never wrapped here: closed paths
+reduce s internally, so the caller keeps s cumulative for coordination.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import NamedTuple, Sequence
+
+import numpy as np
+
+
+class Frame(NamedTuple):
+    """Geometry of the virtual target P at s (arrays, one entry per robot)."""
+
+    px: np.ndarray
+    py: np.ndarray
+    psiF: np.ndarray
+    cc: np.ndarray
+    gc: np.ndarray
+    hc: np.ndarray
+
+
+@dataclass(frozen=True)
+class Circle:
+    """A circle of `radius` about (cx, cy); s = 0 at `start_angle` (rad).
+
+    direction = +1 runs counter-clockwise (curvature +1/radius), -1 clockwise.
+    """
+
+    cx: float
+    cy: float
+    radius: float
+    direction: int = 1
+    start_angle: float = 0.0
+
+    kind = "circle"
+
+    @staticmethod
+    def frame_many(p: dict[str, np.ndarray], s: np.ndarray) -> Frame:
+        d = p["direction"]
+        theta = p["start_angle"] + d * s / p["radius"]
+        px = p["cx"] + p["radius"] * np.cos(theta)
+        py = p["cy"] + p["radius"] * np.sin(theta)
+        psiF = theta + d * (0.5 * math.pi)
+        cc = d / p["radius"] + 0.0 * s
+        zero = np.zeros_like(s)
+        return Frame(px, py, psiF, cc, zero, zero)
+
+
+@dataclass(frozen=True)
+class Line:
+    """A straight line through (x0, y0) with tangent angle `heading` (rad); s = 0 at (x0, y0)."""
+
+    x0: float
+    y0: float
+    heading: float
+
+    kind = "line"
+
+    @staticmethod
+    def frame_many(p: dict[str, np.ndarray], s: np.ndarray) -> Frame:
+        h = p["heading"]
+        px = p["x0"] + s * np.cos(h)
+        py = p["y0"] + s * np.sin(h)
+        psiF = h + 0.0 * s
+        zero = np.zeros_like(s)
+        return Frame(px, py, psiF, zero, zero, zero)
+
+
+_TABLE_NODES = 2048  # per period; cubic Hermite error ~ (period/2048)^4 / 384
+
+
+@dataclass(frozen=True)
+class SineCurvature:
+    """A smooth path of varying curvature, given by its intrinsic equation
+
+        cc(s)   = c0 + amplitude * sin(omega s),   omega = 2 pi / period
+        psiF(s) = heading + c0 s + (amplitude / omega) (1 - cos(omega s))
+
+    starting at (x0, y0).  Each period turns the tangent by Theta = c0 * period;
+    with c0 = 2 pi / (lobes * period) the path closes after `lobes` periods into
+    a smooth rounded polygon (a "rosette").  The point p(s) is the integral of
+    exp(i psiF): it is tabulated once over one period (Gauss-Legendre, exact to
+    round-off) and interpolated by cubic Hermite with the exact tangent, then
+    extended to any s, negative included, by the rotation symmetry.
+    """
+
+    x0: float
+    y0: float
+    heading: float
+    c0: float
+    amplitude: float
+    period: float
+    table: np.ndarray = field(init=False, repr=False, compare=False)
+
+    kind = "sine_curvature"
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "table", _integrate_period(self.c0, self.amplitude, self.period))
+
+    @staticmethod
+    def tangent_angle(u: np.ndarray, c0: np.ndarray, a: np.ndarray, period: np.ndarray) -> np.ndarray:
+        """psiF(u) - heading, the turning of the tangent after arc length u."""
+        w = 2.0 * np.pi / period
+        return c0 * u + (a / w) * (1.0 - np.cos(w * u))
+
+    @staticmethod
+    def frame_many(p: dict[str, np.ndarray], s: np.ndarray) -> Frame:
+        c0, a, P = p["c0"], p["amplitude"], p["period"]
+        w = 2.0 * np.pi / P
+        k = np.floor(s / P)
+        u = s - k * P
+        # Hermite interpolation of z(u) = int_0^u exp(i psiF) inside one period.
+        h = P / _TABLE_NODES
+        n = np.minimum((u / h).astype(np.int64), _TABLE_NODES - 1)
+        t = u / h - n
+        rows = p["row"]
+        table = p["table"]
+        z0 = table[rows, n]
+        z1 = table[rows, n + 1]
+        turn = SineCurvature.tangent_angle
+        m0 = np.exp(1j * turn(n * h, c0, a, P)) * h
+        m1 = np.exp(1j * turn((n + 1) * h, c0, a, P)) * h
+        t2, t3 = t * t, t * t * t
+        zu = (2 * t3 - 3 * t2 + 1) * z0 + (t3 - 2 * t2 + t) * m0 + (-2 * t3 + 3 * t2) * z1 + (t3 - t2) * m1
+        # Periods already run: z(kP + u) = Z_P * sum_{j<k} e^{ij Theta} + e^{ik Theta} z(u).
+        theta = c0 * P
+        zP = table[rows, _TABLE_NODES]
+        rot_k = np.exp(1j * k * theta)
+        denom = 1.0 - np.exp(1j * theta)
+        closed = np.abs(denom) < 1e-12
+        series = np.where(closed, k + 0j, (1.0 - rot_k) / np.where(closed, 1.0, denom))
+        z = zP * series + rot_k * zu
+        z = np.exp(1j * p["heading"]) * z
+        psiF = p["heading"] + c0 * s + (a / w) * (1.0 - np.cos(w * s))
+        sin_ws = np.sin(w * s)
+        cc = c0 + a * sin_ws
+        gc = a * w * np.cos(w * s)
+        hc = -a * w * w * sin_ws
+        return Frame(p["x0"] + z.real, p["y0"] + z.imag, psiF, cc, gc, hc)
+
+
+def _integrate_period(c0: float, a: float, period: float) -> np.ndarray:
+    """z(u_n) = int_0^{u_n} exp(i (psiF - heading)) du at the Hermite nodes of one period."""
+    h = period / _TABLE_NODES
+    xg, wg = np.polynomial.legendre.leggauss(12)
+    left = np.arange(_TABLE_NODES) * h
+    u = left[:, None] + 0.5 * h * (xg[None, :] + 1.0)
+    turn = SineCurvature.tangent_angle(u, np.float64(c0), np.float64(a), np.float64(period))
+    pieces = (0.5 * h * np.exp(1j * turn) * wg[None, :]).sum(axis=1)
+    return np.concatenate([[0.0 + 0j], np.cumsum(pieces)])
+
+
+Path = Circle | Line | SineCurvature
+_KINDS = (Circle, Line, SineCurvature)
+
+
+class PathSet:
+    """The paths of a fleet, evaluated together: `frame(s)[i]` is robot i's path at s[i]."""
+
+    def __init__(self, paths: Sequence[Path]) -> None:
+        self.paths = tuple(paths)
+        self.n = len(self.paths)
+        self._groups: list[tuple[type, np.ndarray | None, dict[str, np.ndarray]]] = []
+        for cls in _KINDS:
+            idx = np.array([i for i, p in enumerate(self.paths) if type(p) is cls], dtype=np.int64)
+            if idx.size == 0:
+                continue
+            members = [self.paths[i] for i in idx]
+            params: dict[str, np.ndarray] = {}
+            for name in cls.__dataclass_fields__:
+                if name == "table":
+                    continue
+                params[name] = np.array([getattr(m, name) for m in members], dtype=np.float64)
+            if cls is SineCurvature:
+                params["table"] = np.stack([m.table for m in members])
+                params["row"] = np.arange(idx.size)
+            self._groups.append((cls, None if idx.size == self.n else idx, params))
+
+    def frame(self, s: np.ndarray) -> Frame:
+        if len(self._groups) == 1 and self._groups[0][1] is None:
+            cls, _, params = self._groups[0]
+            return cls.frame_many(params, s)
+        out = [np.empty(self.n) for _ in Frame._fields]
+        for cls, idx, params in self._groups:
+            part = cls.frame_many(params, s[idx])
+            for arr, vals in zip(out, part):
+                arr[idx] = vals
+        return Frame(*out)

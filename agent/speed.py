@@ -1,0 +1,10 @@
+"""The speed law (12): F = vd-dot - k4 (v - vd)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def speed_force(v, vd, vd_dot, k4) -> np.ndarray:
+    """Force F of eq. (12) (m = 1) driving v to the desired speed vd."""
+    return vd_dot - k4 * (v - vd)  # (12)

@@ -1,0 +1,82 @@
+"""The deterministic in-process fleet simulator.
+
+All robots are integrated together, vectorised over the fleet: the state is a
+(6, N) array and the neighbour sums of eq. (13) are one sparse mat-vec with the
+adjacency matrix, so there is no Python loop over robots in a step.  The laws
+are those of `agent.closedloop.evaluate`, the same function the robot process
+calls.  With an ideal network, every robot sees its neighbours' current s at
+every RK4 stage: the coupled closed loop is integrated exactly as the paper
+writes it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Callable
+
+import numpy as np
+
+from agent.closedloop import PSI, S, V, R, X, Y, Evaluation, evaluate
+from agent.coordination import coordination_state
+from agent.frenet import wrap_angle
+from agent.rk4 import rk4_step
+from sim.scenario import Scenario
+from sim.timeseries import COLUMNS, Timeseries
+
+
+@dataclass
+class SimResult:
+    timeseries: Timeseries
+    final_state: np.ndarray
+    vd_out_of_range: int
+    steps: int
+
+
+def _record_values(y: np.ndarray, ev: Evaluation) -> dict[str, np.ndarray]:
+    return {"x": y[X], "y": y[Y], "psi": wrap_angle(y[PSI]), "s": y[S], "gamma": ev.gamma, "x1": ev.x1,
+            "y1": ev.y1, "psi1": ev.psi1, "v": y[V], "vd": ev.vd, "r": y[R], "F": ev.F, "N": ev.N, "V2": ev.V2}
+
+
+def simulate(sc: Scenario, *, duration_s: float | None = None, record_every: int | None = None,
+             record: bool = True, progress: Callable[[float], None] | None = None) -> SimResult:
+    """Run the fleet from its initial state for duration_s (default: the scenario's)."""
+    duration = sc.duration_s if duration_s is None else duration_s
+    dt = sc.dt_s
+    steps = int(round(duration / dt))
+    every = sc.record_every if record_every is None else record_every
+    paths = sc.path_set()
+    coord = sc.coordination()
+    A = sc.topology.adjacency
+    deg = sc.topology.degree
+    gains = sc.gains
+    vmin, vmax = sc.speed.vmin_mps, sc.speed.vmax_mps
+
+    def rhs(y: np.ndarray) -> tuple[np.ndarray, Evaluation]:
+        gamma = coordination_state(y[S], coord.lam, coord.phi)
+        ev = evaluate(y, paths, gains, coord, deg, A @ gamma)
+        return ev.deriv, ev
+
+    n_rec = steps // every + 1 if record else 0
+    times = np.empty(n_rec)
+    cols = {c: np.empty((n_rec, len(sc.robots))) for c in COLUMNS}
+    out_of_range = 0
+    y = sc.initial_state()
+    k = 0
+    progress_every = max(1, steps // 100)
+    for n in range(steps + 1):
+        if n < steps:
+            y_next, ev = rk4_step(rhs, y, dt)
+        else:
+            _, ev = rhs(y)
+            y_next = y
+        out_of_range += int(np.count_nonzero((ev.vd < vmin) | (ev.vd > vmax)))
+        if record and n % every == 0:
+            times[k] = n * dt
+            for c, vals in _record_values(y, ev).items():
+                cols[c][k] = vals
+            k += 1
+        if progress is not None and n % progress_every == 0:
+            progress(n * dt)
+        y = y_next
+    ts = Timeseries(times[:k], sc.robot_ids, {c: a[:k] for c, a in cols.items()})
+    return SimResult(ts, y, out_of_range, steps)

@@ -1,0 +1,78 @@
+"""The run directory, written alike by every kind of run (simulator, fleet, docker):
+
+    scenario.toml    the resolved scenario
+    meta.json        seed, versions, command line, wall time (and, for fleets, PIDs)
+    timeseries.csv   t, robot, x, y, psi, s, gamma, x1, y1, psi1, v, vd, r, F, N, V2
+    events.csv       t, kind, robot, detail
+    metrics.json     speeds, spread, settling times, path errors, vd bound count
+
+While a run is being written the directory holds a file INCOMPLETE; it is removed
+only once every file is complete, so a directory with it was interrupted.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import platform
+import sys
+from importlib import metadata
+from pathlib import Path
+from typing import Any, Iterable
+
+import tomli_w
+
+from sim.scenario import Scenario
+from sim.timeseries import Timeseries
+
+INCOMPLETE = "INCOMPLETE"
+EVENT_COLUMNS = ("t", "kind", "robot", "detail")
+
+
+def versions() -> dict[str, str]:
+    out = {"python": platform.python_version()}
+    for pkg in ("pathsync", "numpy", "scipy", "msgpack", "eclipse-zenoh", "matplotlib"):
+        try:
+            out[pkg] = metadata.version(pkg)
+        except metadata.PackageNotFoundError:
+            out[pkg] = "not installed"
+    return out
+
+
+def begin(out: str | os.PathLike[str]) -> Path:
+    d = Path(out)
+    d.mkdir(parents=True, exist_ok=True)
+    (d / INCOMPLETE).write_text("this run directory is being written, or its writer was interrupted\n")
+    return d
+
+
+def write_json(path: Path, obj: Any) -> None:
+    tmp = path.with_suffix(path.suffix + ".tmp")
+    tmp.write_text(json.dumps(obj, indent=2, sort_keys=True) + "\n")
+    os.replace(tmp, path)
+
+
+def write_scenario(d: Path, sc: Scenario) -> None:
+    (d / "scenario.toml").write_text(tomli_w.dumps(sc.to_dict()))
+
+
+def write_events(d: Path, events: Iterable[tuple[float, str, str, str]]) -> None:
+    with open(d / "events.csv", "w", newline="") as fh:
+        w = csv.writer(fh, lineterminator="\n")
+        w.writerow(EVENT_COLUMNS)
+        for t, kind, robot, detail in events:
+            w.writerow((f"{t:.6f}", kind, robot, detail))
+
+
+def meta(sc: Scenario, **extra: Any) -> dict[str, Any]:
+    return {"seed": sc.seed, "scenario": sc.name, "scenario_source": sc.source, "versions": versions(),
+            "command": [os.path.basename(sys.argv[0])] + sys.argv[1:], **extra}
+
+
+def finish(d: Path) -> None:
+    (d / INCOMPLETE).unlink(missing_ok=True)
+
+
+def write_timeseries(d: Path, ts: Timeseries) -> None:
+    ts.write_csv(d / "timeseries.csv")

@@ -1,0 +1,1 @@
+"""The communication graph: topology files, neighbour sets and the sparse Laplacian."""
