@@ -13,10 +13,12 @@ from typing import NamedTuple
 
 import numpy as np
 
+from agent import xp
+
 from agent.coordination import coordination_state, desired_speed, desired_speed_rate, disagreement
 from agent.frenet import frenet_errors
 from agent.pathfollowing import Gains, path_following, target_speed
-from agent.paths import PathSet
+from agent.paths import PathOf, PathSet
 from agent.speed import speed_force
 
 X, Y, PSI, V, R, S = range(6)
@@ -48,7 +50,7 @@ class Evaluation(NamedTuple):
     V2: np.ndarray
 
 
-def evaluate(state: np.ndarray, paths: PathSet, gains: Gains, coord: Coordination,
+def evaluate(state: np.ndarray, paths: PathSet | PathOf, gains: Gains, coord: Coordination,
              degree: np.ndarray, neighbour_sum: np.ndarray) -> Evaluation:
     """The closed-loop vector field at `state`.
 
@@ -65,5 +67,5 @@ def evaluate(state: np.ndarray, paths: PathSet, gains: Gains, coord: Coordinatio
     vd_dot = desired_speed_rate(u, sdot_law / coord.lam, degree, coord.lam, coord.va_hat, coord.vb_hat)
     F = speed_force(v, vd, vd_dot, gains.k4)  # (12)
     pf = path_following(x1, y1, psi1, v, r, F, f.cc, f.gc, f.hc, gains)  # (6), (9)
-    deriv = np.stack([v * np.cos(psiB), v * np.sin(psiB), r, F, pf.N, pf.sdot])  # (2)
+    deriv = xp.stack([v * xp.cos(psiB), v * xp.sin(psiB), r, F, pf.N, pf.sdot])  # (2)
     return Evaluation(deriv, x1, y1, psi1, gamma, u, vd, F, pf.N, pf.sdot, pf.V2)

@@ -13,6 +13,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from agent import xp
+
 
 def coordination_state(s, lam, phi) -> np.ndarray:
     """gamma_i = s_i / lambda_i - phi_i."""
@@ -26,7 +28,7 @@ def disagreement(gamma_i, degree, neighbour_sum) -> np.ndarray:
 
 def desired_speed(u, lam, va_hat, vb_hat) -> np.ndarray:
     """vd_i = lambda_i (va_hat - vb_hat tanh(u_i)), u_i = L_i Gamma: eq. (13)."""
-    return lam * (va_hat - vb_hat * np.tanh(u))  # (13)
+    return lam * (va_hat - vb_hat * xp.tanh(u))  # (13)
 
 
 def desired_speed_rate(u, gamma_dot_i, degree, lam, va_hat, vb_hat) -> np.ndarray:
@@ -38,5 +40,5 @@ def desired_speed_rate(u, gamma_dot_i, degree, lam, va_hat, vb_hat) -> np.ndarra
     leaves no steady-state speed error; the robot's own gamma-dot_i = s-dot_i / lambda_i
     is known exactly.
     """
-    sech2 = 1.0 - np.tanh(u) ** 2
+    sech2 = 1.0 - xp.tanh(u) ** 2
     return -lam * vb_hat * sech2 * degree * (gamma_dot_i - va_hat)

@@ -4,20 +4,22 @@ from __future__ import annotations
 
 import numpy as np
 
+from agent import xp
+
 from agent.paths import Frame
 
 
 def wrap_angle(a: np.ndarray) -> np.ndarray:
     """Wrap to (-pi, pi]."""
-    return np.pi - np.mod(np.pi - a, 2.0 * np.pi)
+    return xp.pi - (xp.pi - a) % (2.0 * xp.pi)
 
 
 def frenet_errors(X: np.ndarray, Y: np.ndarray, psiB: np.ndarray, f: Frame) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """[x1, y1] = R(psiF)^T (Q - p(s)),  psi1 = wrap(psiB - psiF); y1 is to the left of the tangent."""
     dx = X - f.px
     dy = Y - f.py
-    c = np.cos(f.psiF)
-    s = np.sin(f.psiF)
+    c = xp.cos(f.psiF)
+    s = xp.sin(f.psiF)
     x1 = c * dx + s * dy
     y1 = -s * dx + c * dy
     psi1 = wrap_angle(psiB - f.psiF)
@@ -26,8 +28,8 @@ def frenet_errors(X: np.ndarray, Y: np.ndarray, psiB: np.ndarray, f: Frame) -> t
 
 def pose_from_frenet(x1: np.ndarray, y1: np.ndarray, psi1: np.ndarray, f: Frame) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The inverse of `frenet_errors`: the inertial pose at Frenet errors (x1, y1, psi1) from P."""
-    c = np.cos(f.psiF)
-    s = np.sin(f.psiF)
+    c = xp.cos(f.psiF)
+    s = xp.sin(f.psiF)
     X = f.px + c * x1 - s * y1
     Y = f.py + s * x1 + c * y1
     return X, Y, f.psiF + psi1
@@ -35,7 +37,7 @@ def pose_from_frenet(x1: np.ndarray, y1: np.ndarray, psi1: np.ndarray, f: Frame)
 
 def frenet_rates(x1, y1, psi1, v, r, sdot, cc):
     """Eq. (1): the time derivatives of (x1, y1, psi1) for speed v, yaw rate r and target speed sdot."""
-    x1dot = -sdot * (1.0 - cc * y1) + v * np.cos(psi1)  # (1)
-    y1dot = -cc * sdot * x1 + v * np.sin(psi1)  # (1)
+    x1dot = -sdot * (1.0 - cc * y1) + v * xp.cos(psi1)  # (1)
+    y1dot = -cc * sdot * x1 + v * xp.sin(psi1)  # (1)
     psi1dot = r - cc * sdot  # (1)
     return x1dot, y1dot, psi1dot

@@ -10,11 +10,13 @@ from __future__ import annotations
 
 import numpy as np
 
+from agent import xp
+
 
 def lookahead(cc, gc, hc, sdot, sddot, k0, eps):
     """Delta of eq. (4) and its first two time derivatives along the motion of the target."""
-    sign = np.sign(cc)
-    Delta = k0 * np.abs(cc) + eps  # (4)
+    sign = xp.sign(cc)
+    Delta = k0 * abs(cc) + eps  # (4)
     Delta_dot = k0 * sign * gc * sdot
     Delta_ddot = k0 * sign * (hc * sdot * sdot + gc * sddot)
     return Delta, Delta_dot, Delta_ddot
@@ -22,7 +24,7 @@ def lookahead(cc, gc, hc, sdot, sddot, k0, eps):
 
 def los_angle(y1, y1dot, y1ddot, Delta, Delta_dot, Delta_ddot):
     """delta = arctan(-y1 / Delta) of eq. (3), with its exact first and second time derivatives."""
-    delta = np.arctan2(-y1, Delta)  # (3); Delta > 0
+    delta = xp.arctan2(-y1, Delta)  # (3); Delta > 0
     num = -y1dot * Delta + y1 * Delta_dot
     den = Delta * Delta + y1 * y1
     num_dot = -y1ddot * Delta + y1 * Delta_ddot

@@ -13,6 +13,8 @@ from typing import NamedTuple
 
 import numpy as np
 
+from agent import xp
+
 from agent.frenet import frenet_rates
 from agent.helmsman import lookahead, los_angle
 
@@ -40,15 +42,16 @@ class PathFollowing(NamedTuple):
 
 def target_speed(x1, psi1, v, k1):
     """s-dot of the kinematic law (6): the virtual target's speed along the path."""
-    return k1 * x1 + v * np.cos(psi1)  # (6)
+    return k1 * x1 + v * xp.cos(psi1)  # (6)
 
 
 def _sinc(h):
     """sin(h)/h and its derivative, with no 0/0 at h = 0."""
-    small = np.abs(h) < 1e-4
-    hs = np.where(small, 1.0, h)
-    sinc = np.where(small, 1.0 - h * h / 6.0, np.sin(hs) / hs)
-    dsinc = np.where(small, -h / 3.0 + h ** 3 / 30.0, (hs * np.cos(hs) - np.sin(hs)) / (hs * hs))
+    small = abs(h) < 1e-4
+    hs = xp.where(small, 1.0, h)
+    sin_h, cos_h = xp.sin(hs), xp.cos(hs)
+    sinc = xp.where(small, 1.0 - h * h / 6.0, sin_h / hs)
+    dsinc = xp.where(small, -h / 3.0 + h ** 3 / 30.0, (hs * cos_h - sin_h) / (hs * hs))
     return sinc, dsinc
 
 
@@ -56,9 +59,10 @@ def path_following(x1, y1, psi1, v, r, F, cc, gc, hc, g: Gains) -> PathFollowing
     """The kinematic law (6) and the torque N of (9), for speed rate v-dot = F."""
     sdot = target_speed(x1, psi1, v, g.k1)  # (6)
     x1dot, y1dot, psi1dot = frenet_rates(x1, y1, psi1, v, r, sdot, cc)  # (1)
-    sddot = g.k1 * x1dot + F * np.cos(psi1) - v * np.sin(psi1) * psi1dot
+    cos_psi1, sin_psi1 = xp.cos(psi1), xp.sin(psi1)
+    sddot = g.k1 * x1dot + F * cos_psi1 - v * sin_psi1 * psi1dot
     ccdot = gc * sdot
-    y1ddot = -(ccdot * sdot * x1 + cc * sddot * x1 + cc * sdot * x1dot) + F * np.sin(psi1) + v * np.cos(psi1) * psi1dot
+    y1ddot = -(ccdot * sdot * x1 + cc * sddot * x1 + cc * sdot * x1dot) + F * sin_psi1 + v * cos_psi1 * psi1dot
 
     Delta, Delta_dot, Delta_ddot = lookahead(cc, gc, hc, sdot, sddot, g.k0, g.eps)  # (4)
     delta, delta_dot, delta_ddot = los_angle(y1, y1dot, y1ddot, Delta, Delta_dot, Delta_ddot)  # (3)
@@ -69,8 +73,9 @@ def path_following(x1, y1, psi1, v, r, F, cc, gc, hc, g: Gains) -> PathFollowing
     m = 0.5 * (psi1 + delta)
     mdot = 0.5 * (psi1dot + delta_dot)
     sinc, dsinc = _sinc(0.5 * z)
-    S = np.cos(m) * sinc
-    Sdot = -np.sin(m) * mdot * sinc + np.cos(m) * dsinc * 0.5 * zdot
+    cos_m = xp.cos(m)
+    S = cos_m * sinc
+    Sdot = -xp.sin(m) * mdot * sinc + cos_m * dsinc * 0.5 * zdot
 
     psi1dot_d = delta_dot - y1 * v * S - g.k2 * z  # (6)
     psi1ddot_d = delta_ddot - (y1dot * v * S + y1 * F * S + y1 * v * Sdot) - g.k2 * zdot

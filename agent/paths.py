@@ -19,6 +19,8 @@ from typing import NamedTuple, Sequence
 
 import numpy as np
 
+from agent import xp
+
 
 class Frame(NamedTuple):
     """Geometry of the virtual target P at s (arrays, one entry per robot)."""
@@ -50,11 +52,11 @@ class Circle:
     def frame_many(p: dict[str, np.ndarray], s: np.ndarray) -> Frame:
         d = p["direction"]
         theta = p["start_angle"] + d * s / p["radius"]
-        px = p["cx"] + p["radius"] * np.cos(theta)
-        py = p["cy"] + p["radius"] * np.sin(theta)
+        px = p["cx"] + p["radius"] * xp.cos(theta)
+        py = p["cy"] + p["radius"] * xp.sin(theta)
         psiF = theta + d * (0.5 * math.pi)
-        cc = d / p["radius"] + 0.0 * s
-        zero = np.zeros_like(s)
+        zero = 0.0 * s
+        cc = d / p["radius"] + zero
         return Frame(px, py, psiF, cc, zero, zero)
 
 
@@ -71,11 +73,10 @@ class Line:
     @staticmethod
     def frame_many(p: dict[str, np.ndarray], s: np.ndarray) -> Frame:
         h = p["heading"]
-        px = p["x0"] + s * np.cos(h)
-        py = p["y0"] + s * np.sin(h)
-        psiF = h + 0.0 * s
-        zero = np.zeros_like(s)
-        return Frame(px, py, psiF, zero, zero, zero)
+        px = p["x0"] + s * xp.cos(h)
+        py = p["y0"] + s * xp.sin(h)
+        zero = 0.0 * s
+        return Frame(px, py, h + zero, zero, zero, zero)
 
 
 _TABLE_NODES = 2048  # per period; cubic Hermite error ~ (period/2048)^4 / 384
@@ -112,41 +113,42 @@ class SineCurvature:
     @staticmethod
     def tangent_angle(u: np.ndarray, c0: np.ndarray, a: np.ndarray, period: np.ndarray) -> np.ndarray:
         """psiF(u) - heading, the turning of the tangent after arc length u."""
-        w = 2.0 * np.pi / period
-        return c0 * u + (a / w) * (1.0 - np.cos(w * u))
+        w = 2.0 * math.pi / period
+        return c0 * u + (a / w) * (1.0 - xp.cos(w * u))
 
     @staticmethod
     def frame_many(p: dict[str, np.ndarray], s: np.ndarray) -> Frame:
         c0, a, P = p["c0"], p["amplitude"], p["period"]
-        w = 2.0 * np.pi / P
-        k = np.floor(s / P)
+        w = 2.0 * math.pi / P
+        k = xp.floor(s / P)
         u = s - k * P
         # Hermite interpolation of z(u) = int_0^u exp(i psiF) inside one period.
         h = P / _TABLE_NODES
-        n = np.minimum((u / h).astype(np.int64), _TABLE_NODES - 1)
+        n = xp.index(u / h, _TABLE_NODES - 1)
         t = u / h - n
         rows = p["row"]
         table = p["table"]
         z0 = table[rows, n]
         z1 = table[rows, n + 1]
         turn = SineCurvature.tangent_angle
-        m0 = np.exp(1j * turn(n * h, c0, a, P)) * h
-        m1 = np.exp(1j * turn((n + 1) * h, c0, a, P)) * h
+        m0 = xp.cexp(1j * turn(n * h, c0, a, P)) * h
+        m1 = xp.cexp(1j * turn((n + 1) * h, c0, a, P)) * h
         t2, t3 = t * t, t * t * t
         zu = (2 * t3 - 3 * t2 + 1) * z0 + (t3 - 2 * t2 + t) * m0 + (-2 * t3 + 3 * t2) * z1 + (t3 - t2) * m1
         # Periods already run: z(kP + u) = Z_P * sum_{j<k} e^{ij Theta} + e^{ik Theta} z(u).
         theta = c0 * P
         zP = table[rows, _TABLE_NODES]
-        rot_k = np.exp(1j * k * theta)
-        denom = 1.0 - np.exp(1j * theta)
-        closed = np.abs(denom) < 1e-12
-        series = np.where(closed, k + 0j, (1.0 - rot_k) / np.where(closed, 1.0, denom))
+        rot_k = xp.cexp(1j * k * theta)
+        denom = 1.0 - xp.cexp(1j * theta)
+        closed = abs(denom) < 1e-12
+        series = xp.where(closed, k + 0j, (1.0 - rot_k) / xp.where(closed, 1.0, denom))
         z = zP * series + rot_k * zu
-        z = np.exp(1j * p["heading"]) * z
-        psiF = p["heading"] + c0 * s + (a / w) * (1.0 - np.cos(w * s))
-        sin_ws = np.sin(w * s)
+        z = xp.cexp(1j * p["heading"]) * z
+        cos_ws = xp.cos(w * s)
+        sin_ws = xp.sin(w * s)
+        psiF = p["heading"] + c0 * s + (a / w) * (1.0 - cos_ws)
         cc = c0 + a * sin_ws
-        gc = a * w * np.cos(w * s)
+        gc = a * w * cos_ws
         hc = -a * w * w * sin_ws
         return Frame(p["x0"] + z.real, p["y0"] + z.imag, psiF, cc, gc, hc)
 
@@ -164,6 +166,27 @@ def _integrate_period(c0: float, a: float, period: float) -> np.ndarray:
 
 Path = Circle | Line | SineCurvature
 _KINDS = (Circle, Line, SineCurvature)
+
+
+def scalar_params(path: Path) -> dict[str, object]:
+    """The parameters of one path as floats, for `frame_many` on a float s (one robot)."""
+    p: dict[str, object] = {name: float(getattr(path, name)) for name in path.__dataclass_fields__ if name != "table"}
+    if isinstance(path, SineCurvature):
+        p["table"] = path.table[None, :]
+        p["row"] = 0
+    return p
+
+
+class PathOf:
+    """One robot's path, evaluated at a float s: `frame(s)` holds floats."""
+
+    def __init__(self, path: Path) -> None:
+        self.path = path
+        self._params = scalar_params(path)
+        self._frame_many = type(path).frame_many
+
+    def frame(self, s: float) -> Frame:
+        return self._frame_many(self._params, s)
 
 
 class PathSet:

@@ -1,0 +1,62 @@
+"""The few elementwise functions the laws use, for a single robot (floats) or a fleet (arrays).
+
+The control laws are written once.  The fleet simulator calls them on numpy
+arrays over all robots; the robot process calls them on plain floats, where
+numpy's per-call overhead would cost ten times the arithmetic.  Each function
+here picks the `math` version for a float and the numpy ufunc for an array.
+"""
+
+from __future__ import annotations
+
+import cmath
+import math
+
+import numpy as np
+
+pi = math.pi
+
+
+def cos(x):
+    return math.cos(x) if isinstance(x, float) else np.cos(x)
+
+
+def sin(x):
+    return math.sin(x) if isinstance(x, float) else np.sin(x)
+
+
+def tanh(x):
+    return math.tanh(x) if isinstance(x, float) else np.tanh(x)
+
+
+def arctan2(y, x):
+    return math.atan2(y, x) if isinstance(y, float) and isinstance(x, float) else np.arctan2(y, x)
+
+
+def sign(x):
+    if isinstance(x, float):
+        return 0.0 if x == 0.0 else math.copysign(1.0, x)
+    return np.sign(x)
+
+
+def where(cond, a, b):
+    if isinstance(cond, (bool, np.bool_)):
+        return a if cond else b
+    return np.where(cond, a, b)
+
+
+def floor(x):
+    return float(math.floor(x)) if isinstance(x, float) else np.floor(x)
+
+
+def cexp(z):
+    """exp of a complex argument."""
+    return cmath.exp(z) if isinstance(z, complex) else np.exp(z)
+
+
+def index(x, upper: int):
+    """min(int(x), upper) for x >= 0."""
+    return min(int(x), upper) if isinstance(x, float) else np.minimum(x.astype(np.int64), upper)
+
+
+def stack(rows):
+    return np.array(rows) if isinstance(rows[0], float) else np.stack(rows)
