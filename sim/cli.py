@@ -7,7 +7,8 @@ import sys
 import time
 from typing import Sequence
 
-from topology.fields import InputError
+from agent.zconfig import DEFAULT_ROUTER
+from topology.fields import InputError, Problem
 
 
 def _progress_line(label: str, total: float):
@@ -70,6 +71,93 @@ def cmd_report(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_agent(args: argparse.Namespace) -> int:
+    from agent.process import AgentOptions, run_agent
+    from sim.scenario import load_scenario
+
+    sc = load_scenario(args.scenario)
+    if args.robot not in sc.topology.index:
+        raise InputError([Problem(args.scenario, "robots", f"no robot {args.robot!r} in this scenario "
+                                  f"(robots: {', '.join(sc.robot_ids)})")])
+    mode = args.mode
+    if args.epoch == "now":
+        epoch: float | None = time.time()
+    elif args.epoch == "announce":
+        epoch = None
+    else:
+        try:
+            epoch = float(args.epoch)
+        except ValueError:
+            raise InputError([Problem("--epoch", "", f"expected Unix seconds, 'now' or 'announce', got {args.epoch!r}")]) from None
+    connect = tuple(args.connect) if args.connect else (() if mode == "peer" else (DEFAULT_ROUTER,))
+    opts = AgentOptions(robot=args.robot, mode=mode, connect=connect, listen=tuple(args.listen or ()),
+                        time_scale=args.time_scale, epoch_unix=epoch, duration_s=args.duration,
+                        compensate_delay=args.compensate_delay,
+                        **({"publish_rate_hz": args.publish_rate} if args.publish_rate else {}))
+    return run_agent(sc, opts)
+
+
+def cmd_router(args: argparse.Namespace) -> int:
+    from sim.router import run_router
+
+    return run_router(tuple(args.listen or (DEFAULT_ROUTER,)))
+
+
+def cmd_record(args: argparse.Namespace) -> int:
+    from sim.recorder import run_recorder
+
+    return run_recorder(args.fleet, list(args.connect or ()), args.out, mode=args.mode, listen=list(args.listen or ()))
+
+
+def _late(text: str) -> tuple[str, float]:
+    robot, sep, delay = text.partition("=")
+    if not sep:
+        raise argparse.ArgumentTypeError(f"expected ROBOT=SECONDS, got {text!r}")
+    return robot, _positive(delay)
+
+
+def cmd_up(args: argparse.Namespace) -> int:
+    from sim.launcher import FleetOptions, run_fleet
+    from sim.scenario import load_scenario
+
+    sc = load_scenario(args.scenario)
+    late = dict(args.late or ())
+    unknown = [r for r in late if r not in sc.topology.index]
+    if unknown:
+        raise InputError([Problem(args.scenario, "robots", f"--late names no robot of this scenario: {unknown[0]!r}")])
+    opts = FleetOptions(time_scale=args.time_scale, duration_s=args.duration, mode=args.mode, port=args.port,
+                        late_s=late, compare_sim=not args.no_compare, publish_rate_hz=args.publish_rate,
+                        compensate_delay=args.compensate_delay)
+    d, metrics, complete = run_fleet(sc, args.out, opts)
+    sp = metrics.get("final_spread")
+    speeds = metrics.get("final_speed_mps") or {}
+    print(f"wrote {d}: final spread {sp if sp is None else format(sp, '.3g')}, speeds "
+          + ", ".join(f"{r}={v:.4f}" for r, v in speeds.items() if v is not None))
+    return 0 if complete else 130
+
+
+def cmd_export(args: argparse.Namespace) -> int:
+    from sim.recording import read_recording
+
+    rec = read_recording(args.recording)
+    ts = rec.timeseries()
+    ts.write_csv(args.csv)
+    state = (f"truncated ({rec.error or 'no footer'}): recovered" if rec.truncated else "complete:")
+    print(f"{args.recording}: {state} {rec.messages} messages, {ts.t.size} time steps of {len(ts.robots)} robots"
+          f" -> {args.csv}")
+    return 0
+
+
+def _positive(text: str) -> float:
+    try:
+        x = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    if not x > 0 or x != x or x == float("inf"):
+        raise argparse.ArgumentTypeError(f"must be a positive number, got {text!r}")
+    return x
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="pathsync", description=__doc__)
     sub = p.add_subparsers(dest="command", required=True)
@@ -84,6 +172,58 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--duration", type=float, help="simulated seconds (default: the scenario's)")
     s.add_argument("--seed", type=int, help="root seed (default: the scenario's)")
     s.set_defaults(func=cmd_sim)
+
+    a = sub.add_parser("agent", help="run one robot process")
+    a.add_argument("scenario")
+    a.add_argument("--robot", required=True, help="robot id")
+    a.add_argument("--connect", action="append", metavar="ENDPOINT",
+                   help=f"Zenoh endpoint to connect to (repeatable; default {DEFAULT_ROUTER} in client mode)")
+    a.add_argument("--listen", action="append", metavar="ENDPOINT", help="endpoint to listen on (peer mode)")
+    a.add_argument("--mode", choices=("client", "peer"), default="client")
+    a.add_argument("--time-scale", type=_positive, default=1.0, metavar="K", help="run at real time x K")
+    a.add_argument("--epoch", help="shared start epoch: Unix seconds, 'now', or 'announce' to wait for a "
+                   "launcher to announce it (default: now)", default="now")
+    a.add_argument("--duration", type=_positive, help="simulated seconds (default: the scenario's)")
+    a.add_argument("--publish-rate", type=_positive, metavar="HZ", help="s messages per simulated second "
+                   "(default: one per control step)")
+    a.add_argument("--compensate-delay", action="store_true",
+                   help="predict each neighbour's s forward from its timestamp at the nominal rate")
+    a.set_defaults(func=cmd_agent)
+
+    ro = sub.add_parser("router", help="run a Zenoh router (mode router)")
+    ro.add_argument("--listen", action="append", metavar="ENDPOINT", help=f"default {DEFAULT_ROUTER}")
+    ro.set_defaults(func=cmd_router)
+
+    rc = sub.add_parser("record", help="record a fleet to MCAP (started by `up`)")
+    rc.add_argument("--fleet", required=True)
+    rc.add_argument("--connect", action="append", metavar="ENDPOINT")
+    rc.add_argument("--listen", action="append", metavar="ENDPOINT")
+    rc.add_argument("--mode", choices=("client", "peer"), default="client")
+    rc.add_argument("--out", required=True, help="the .mcap file to write")
+    rc.set_defaults(func=cmd_record)
+
+    u = sub.add_parser("up", help="run the fleet: router, recorder and one process per robot")
+    u.add_argument("scenario")
+    u.add_argument("--out", required=True, help="run directory to write")
+    u.add_argument("--time-scale", type=_positive, default=1.0, metavar="K", help="run at real time x K")
+    u.add_argument("--duration", type=_positive, help="simulated seconds (default: the scenario's)")
+    u.add_argument("--mode", choices=("client", "peer"), default="client",
+                   help="client: every robot links to one router (default); peer: robots link only to their "
+                        "neighbours")
+    u.add_argument("--port", type=int, help="router port (default: a free port)")
+    u.add_argument("--late", type=_late, action="append", metavar="ROBOT=SECONDS",
+                   help="start this robot's process that many simulated seconds after the others")
+    u.add_argument("--no-compare", action="store_true", help="skip the comparison with `pathsync sim`")
+    u.add_argument("--publish-rate", type=_positive, metavar="HZ",
+                   help="s messages per simulated second (default: one per control step)")
+    u.add_argument("--compensate-delay", action="store_true",
+                   help="agents predict each neighbour's s forward from its timestamp")
+    u.set_defaults(func=cmd_up)
+
+    e = sub.add_parser("export", help="derive timeseries.csv from a recording.mcap")
+    e.add_argument("recording")
+    e.add_argument("--csv", required=True, metavar="OUT")
+    e.set_defaults(func=cmd_export)
 
     r = sub.add_parser("report", help="draw the figures of a run directory")
     r.add_argument("run_dir")

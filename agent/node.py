@@ -1,0 +1,166 @@
+"""One robot as a node of the fleet: its own dynamics and controllers, and what it knows of its neighbours.
+
+A RobotNode has no clock and no I/O of its own.  Whoever runs it (the asyncio
+robot process over Zenoh, or a simulated network in virtual time) calls
+`receive` with each s message as it arrives, `step(n)` once per control tick,
+and gives it two functions to publish with.  Every received message is checked
+(`agent.messages.decode_s`, then sequence and physics checks here) before its
+value can reach the coordination law; drops are counted by reason.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import Counter
+from dataclasses import dataclass, field
+from typing import Callable
+
+import msgpack
+import numpy as np
+
+from agent.closedloop import PSI, S, V, R, X, Y, Coordination, Evaluation, evaluate
+from agent.frenet import wrap_angle
+from agent.messages import Drop, SMessage, decode_s
+from agent.paths import PathOf
+from agent.rk4 import rk4_step
+from sim.scenario import Scenario
+
+S_RATE_FACTOR = 4.0  # |s-dot| = |k1 x1 + v cos psi1| can exceed vmax in the transient
+S_MARGIN_M = 1.0
+
+
+@dataclass(frozen=True)
+class NodeOptions:
+    publish_every: int = 1  # control ticks per s message
+    telemetry_every: int = 10  # control ticks per telemetry sample
+    compensate_delay: bool = False  # predict each s_j forward from its timestamp at the nominal rate
+
+
+@dataclass
+class Neighbour:
+    robot: str
+    lam: float
+    phi: float
+    s0: float
+    last: SMessage | None = None
+    last_rx_s: float = 0.0  # receiver's time of the last accepted message
+    received: int = 0
+
+    def gamma(self) -> float:
+        assert self.last is not None
+        return self.last.s / self.lam - self.phi
+
+
+@dataclass
+class Counters:
+    ticks: int = 0
+    deadline_misses: int = 0
+    vd_out_of_range: int = 0
+    published: int = 0
+    drops: Counter = field(default_factory=Counter)
+    rx: Counter = field(default_factory=Counter)
+
+
+class RobotNode:
+    def __init__(self, sc: Scenario, robot_id: str, publish_s: Callable[[bytes], None],
+                 publish_telemetry: Callable[[bytes], None], options: NodeOptions | None = None) -> None:
+        self.sc = sc
+        self.id = robot_id
+        self.opts = options or NodeOptions(telemetry_every=sc.record_every)
+        spec = sc.robot(robot_id)
+        i = sc.topology.index[robot_id]
+        self.path = PathOf(spec.path)
+        self.coord = Coordination(spec.lam, spec.phi, sc.speed.va_hat, sc.speed.vb_hat)
+        self.state = sc.initial_state()[:, i].copy()
+        self.neighbours = {
+            j: Neighbour(j, sc.robot(j).lam, sc.robot(j).phi, sc.robot(j).initial.s0)
+            for j in sc.topology.neighbours(robot_id)
+        }
+        self.publish_s = publish_s
+        self.publish_telemetry = publish_telemetry
+        self.count = Counters()
+        self.s_rate_bound = S_RATE_FACTOR * sc.speed.vmax_mps
+        self.last_eval: Evaluation | None = None
+        self.degree = 0
+
+    # -- receive path --------------------------------------------------------------------------
+    def receive(self, sender: str, payload: bytes, now_s: float) -> Drop | None:
+        """Check one s message from `sender`'s key; keep it if it passes.  Returns the drop reason."""
+        nb = self.neighbours.get(sender)
+        msg = decode_s(payload, sender) if nb is not None else Drop.NOT_NEIGHBOUR
+        if isinstance(msg, SMessage):
+            msg = self._check_sequence(nb, msg, now_s)
+        if isinstance(msg, Drop):
+            self.count.drops[msg.value] += 1
+            return msg
+        nb.last = msg
+        nb.last_rx_s = now_s
+        nb.received += 1
+        self.count.rx[sender] += 1
+        return None
+
+    def _check_sequence(self, nb: Neighbour, msg: SMessage, now_s: float) -> SMessage | Drop:
+        if nb.last is not None and msg.seq <= nb.last.seq:
+            return Drop.REPLAY
+        # s cannot move faster than the physics allows since the last value we hold
+        ref_s, ref_t = (nb.last.s, nb.last_rx_s) if nb.last is not None else (nb.s0, 0.0)
+        elapsed = max(0.0, now_s - ref_t)
+        if abs(msg.s - ref_s) > self.s_rate_bound * elapsed + S_MARGIN_M:
+            return Drop.JUMP
+        return msg
+
+    def drop(self, reason: Drop) -> None:
+        """Count a message dropped before it reached `receive` (e.g. oversized, seen in a callback)."""
+        self.count.drops[reason.value] += 1
+
+    # -- control -------------------------------------------------------------------------------
+    def neighbour_information(self, t: float) -> tuple[int, float]:
+        """(degree, sum of gamma_j) over the neighbours this robot currently holds values for.
+
+        With delay compensation, each gamma_j is predicted forward from its sender's timestamp
+        to t at the nominal rate va_hat (the rate of every gamma on the synchronised manifold)."""
+        held = [nb for nb in self.neighbours.values() if nb.last is not None]
+        total = math.fsum(nb.gamma() for nb in held)
+        if self.opts.compensate_delay:
+            va = self.sc.speed.va_hat
+            total += math.fsum(va * max(0.0, t - nb.last.t) for nb in held)  # type: ignore[union-attr]
+        return len(held), total
+
+    def step(self, n: int) -> Evaluation:
+        """Control tick n: publish s(t), then integrate [t, t + dt] with t = n dt."""
+        dt = self.sc.dt_s
+        t = n * dt
+        if n % self.opts.publish_every == 0:
+            self.publish_s(SMessage(self.id, n, float(self.state[S]), t).encode())
+            self.count.published += 1
+        degree, nsum = self.neighbour_information(t)
+        self.degree = degree
+        deg_f = float(degree)
+
+        def rhs(y: np.ndarray) -> tuple[np.ndarray, Evaluation]:
+            ev = evaluate(y, self.path, self.sc.gains, self.coord, deg_f, nsum)
+            return ev.deriv, ev
+
+        y_next, ev = rk4_step(rhs, self.state, dt)
+        self.count.ticks += 1
+        if not (self.sc.speed.vmin_mps <= ev.vd <= self.sc.speed.vmax_mps):
+            self.count.vd_out_of_range += 1
+        if n % self.opts.telemetry_every == 0:
+            self.publish_telemetry(self.telemetry(t, n, ev))
+        self.state = y_next
+        self.last_eval = ev
+        return ev
+
+    def telemetry(self, t: float, n: int, ev: Evaluation) -> bytes:
+        y = self.state
+        sample = {
+            "id": self.id, "seq": n, "t": t,
+            "x": float(y[X]), "y": float(y[Y]), "psi": float(wrap_angle(y[PSI])), "s": float(y[S]),
+            "gamma": float(ev.gamma), "x1": float(ev.x1), "y1": float(ev.y1), "psi1": float(ev.psi1),
+            "v": float(y[V]), "vd": float(ev.vd), "r": float(y[R]), "F": float(ev.F), "N": float(ev.N),
+            "V2": float(ev.V2),
+            "degree": self.degree, "ticks": self.count.ticks, "deadline_misses": self.count.deadline_misses,
+            "vd_out_of_range": self.count.vd_out_of_range, "published": self.count.published,
+            "rx": dict(self.count.rx), "drops": dict(self.count.drops),
+        }
+        return msgpack.packb(sample)

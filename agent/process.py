@@ -1,0 +1,179 @@
+"""The robot process: `pathsync agent SCENARIO --robot ID`.
+
+One asyncio process per robot.  It opens its own Zenoh session, declares its
+liveliness token, publishes its s and telemetry, subscribes to exactly its
+neighbours' s keys, and runs its control loop against an injected clock from
+the shared start epoch.  It exits when its duration is over, on SIGTERM or
+SIGINT, or when the launcher that started it dies.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import ctypes
+import math
+import os
+import signal
+import sys
+from dataclasses import dataclass
+from typing import Callable
+
+import msgpack
+
+from agent.clock import Clock, ScaledWallClock
+from agent.messages import Drop
+from agent.node import NodeOptions, RobotNode
+from agent.transport import ZenohTransport
+from agent.zconfig import DEFAULT_ROUTER, zenoh_config
+from sim.scenario import Scenario
+
+PARENT_ENV = "PATHSYNC_PARENT_PID"
+
+
+def die_with_parent() -> None:
+    """If a launcher started us, exit when it dies, even if it is SIGKILLed (PR_SET_PDEATHSIG)."""
+    parent = os.environ.get(PARENT_ENV)
+    if not parent or not sys.platform.startswith("linux"):
+        return
+    PR_SET_PDEATHSIG = 1
+    libc = ctypes.CDLL(None, use_errno=True)
+    libc.prctl(PR_SET_PDEATHSIG, signal.SIGTERM, 0, 0, 0)
+    if os.getppid() != int(parent):  # the launcher died before prctl took effect
+        os._exit(1)
+
+
+@dataclass(frozen=True)
+class AgentOptions:
+    robot: str
+    mode: str = "client"
+    connect: tuple[str, ...] = (DEFAULT_ROUTER,)
+    listen: tuple[str, ...] = ()
+    time_scale: float = 1.0
+    epoch_unix: float | None = None  # None: wait for a launcher to announce it
+    duration_s: float | None = None
+    publish_rate_hz: float | None = None  # s messages per simulated second; None: every control step
+    wait_neighbours_s: float = 30.0  # wall seconds to wait for the neighbours before starting
+    compensate_delay: bool = False
+
+
+class AgentProcess:
+    """Glue between a RobotNode, a Zenoh transport and a clock (made by `make_clock(epoch)`)."""
+
+    def __init__(self, sc: Scenario, opts: AgentOptions, make_clock: Callable[[float], Clock]) -> None:
+        self.sc = sc
+        self.opts = opts
+        self.make_clock = make_clock
+        self.clock: Clock | None = None if opts.epoch_unix is None else make_clock(opts.epoch_unix)
+        self.epoch_known = asyncio.Event()
+        if self.clock is not None:
+            self.epoch_known.set()
+        self.alive: set[str] = set()
+        self.neighbours_ready = asyncio.Event()
+        self.stop = asyncio.Event()
+        rate = opts.publish_rate_hz or 1.0 / sc.dt_s
+        every = max(1, round(1.0 / (rate * sc.dt_s)))
+        self.node = RobotNode(sc, opts.robot, self._publish_s, self._publish_telemetry,
+                              NodeOptions(publish_every=every, telemetry_every=sc.record_every,
+                                          compensate_delay=opts.compensate_delay))
+        self.transport: ZenohTransport | None = None
+
+    def _publish_s(self, payload: bytes) -> None:
+        assert self.transport is not None
+        self.transport.publish_s(payload)
+
+    def _publish_telemetry(self, payload: bytes) -> None:
+        assert self.transport is not None
+        self.transport.publish_telemetry(payload)
+
+    # Inbound, called on the event loop
+    def on_s(self, sender: str, payload: bytes) -> None:
+        if self.clock is not None:
+            self.node.receive(sender, payload, self.clock.now_s())
+
+    def on_epoch(self, payload: bytes) -> None:
+        if self.clock is not None:
+            return
+        try:
+            epoch = msgpack.unpackb(payload, raw=False).get("epoch")
+        except Exception:
+            return
+        if isinstance(epoch, (int, float)) and not isinstance(epoch, bool) and math.isfinite(epoch):
+            self.clock = self.make_clock(float(epoch))
+            self.epoch_known.set()
+
+    def on_oversized(self, sender: str) -> None:
+        self.node.drop(Drop.OVERSIZED)
+
+    def on_alive(self, robot: str, alive: bool) -> None:
+        (self.alive.add if alive else self.alive.discard)(robot)
+        if self.alive >= set(self.node.neighbours):
+            self.neighbours_ready.set()
+        self.event("alive" if alive else "lost", robot)
+
+    def event(self, kind: str, robot: str, detail: str = "") -> None:
+        if self.transport is not None and self.clock is not None:
+            self.transport.publish_event(msgpack.packb({"t": self.clock.now_s(), "kind": kind, "robot": robot,
+                                                        "detail": detail, "by": self.opts.robot}))
+
+    async def run(self, session) -> int:
+        loop = asyncio.get_running_loop()
+        self.transport = ZenohTransport(session, self.sc.fleet, self.opts.robot, list(self.node.neighbours), loop, self)
+        if not self.node.neighbours:
+            self.neighbours_ready.set()
+        # until the epoch is known and has come, and until every neighbour is up, the robot waits
+        await self._until_stop(self.epoch_known.wait())
+        if self.stop.is_set():
+            self.transport.close()
+            return 0
+        assert self.clock is not None
+        await self._until_stop(self.clock.sleep_until(0.0))
+        if not self.stop.is_set() and not self.neighbours_ready.is_set():
+            try:
+                await asyncio.wait_for(self._until_stop(self.neighbours_ready.wait()), self.opts.wait_neighbours_s)
+            except asyncio.TimeoutError:
+                missing = sorted(set(self.node.neighbours) - self.alive)
+                print(f"agent {self.opts.robot}: starting without {', '.join(missing)}", file=sys.stderr)
+        dt = self.sc.dt_s
+        duration = self.opts.duration_s if self.opts.duration_s is not None else self.sc.duration_s
+        n_end = int(round(duration / dt))
+        n = max(0, math.ceil(self.clock.now_s() / dt - 1e-9))
+        self.event("start", self.opts.robot, f"tick {n}")
+        parent = int(os.environ.get(PARENT_ENV, "0") or 0)
+        while n <= n_end and not self.stop.is_set():
+            t = n * dt
+            await self.clock.sleep_until(t)
+            if self.clock.now_s() - t > dt:
+                self.node.count.deadline_misses += 1
+            self.node.step(n)
+            n += 1
+            if parent and n % 100 == 0 and os.getppid() != parent:
+                break
+        self.event("stop", self.opts.robot, f"tick {n}")
+        await asyncio.sleep(0.1)  # let the last samples leave before the session closes
+        self.transport.close()
+        return 0
+
+    async def _until_stop(self, aw) -> None:
+        task = asyncio.ensure_future(aw)
+        stopper = asyncio.ensure_future(self.stop.wait())
+        await asyncio.wait({task, stopper}, return_when=asyncio.FIRST_COMPLETED)
+        for f in (task, stopper):
+            if not f.done():
+                f.cancel()
+
+
+def run_agent(sc: Scenario, opts: AgentOptions) -> int:
+    import zenoh
+
+    die_with_parent()
+    conf = zenoh_config(opts.mode, listen=opts.listen, connect=opts.connect)
+
+    async def main() -> int:
+        agent = AgentProcess(sc, opts, lambda epoch: ScaledWallClock(epoch, opts.time_scale))
+        loop = asyncio.get_running_loop()
+        for sig in (signal.SIGTERM, signal.SIGINT):
+            loop.add_signal_handler(sig, agent.stop.set)
+        with zenoh.open(conf) as session:
+            return await agent.run(session)
+
+    return asyncio.run(main())

@@ -1,0 +1,100 @@
+"""The robot's transport: publish its own s and telemetry, hear its neighbours' s and liveliness.
+
+Two implementations share this interface: `ZenohTransport` (real time, here)
+and the simulated network of `sim` (virtual time).  The node cannot tell which
+it runs on: both call `Inbound.on_s(sender, payload)` and
+`Inbound.on_alive(robot, alive)` on the thread that runs the node.
+"""
+
+from __future__ import annotations
+
+import asyncio
+from typing import Protocol, Sequence
+
+import zenoh
+
+from agent.messages import MAX_S_BYTES, alive_key, epoch_key, events_key, robot_of_key, s_key, telemetry_key
+
+
+class Inbound(Protocol):
+    def on_s(self, sender: str, payload: bytes) -> None: ...
+
+    def on_alive(self, robot: str, alive: bool) -> None: ...
+
+    def on_oversized(self, sender: str) -> None: ...
+
+    def on_epoch(self, payload: bytes) -> None: ...
+
+
+class Transport(Protocol):
+    def publish_s(self, payload: bytes) -> None: ...
+
+    def publish_telemetry(self, payload: bytes) -> None: ...
+
+    def publish_event(self, payload: bytes) -> None: ...
+
+    def close(self) -> None: ...
+
+
+class ZenohTransport:
+    """Zenoh pub/sub for one robot.  Callbacks run on Zenoh's threads: they copy the bytes out,
+    never block and never call Zenoh, and hand each sample to the event loop."""
+
+    def __init__(self, session: zenoh.Session, fleet: str, robot: str, neighbours: Sequence[str],
+                 loop: asyncio.AbstractEventLoop, inbound: Inbound) -> None:
+        self._loop = loop
+        self._inbound = inbound
+        self._neighbours = frozenset(neighbours)
+        self.subscribed = tuple(s_key(fleet, j) for j in sorted(neighbours))
+        self._pub_s = session.declare_publisher(s_key(fleet, robot), express=True)
+        # telemetry and events block rather than drop under congestion: recordings must hold every sample
+        block = zenoh.CongestionControl.BLOCK
+        self._pub_tel = session.declare_publisher(telemetry_key(fleet, robot), congestion_control=block)
+        self._pub_ev = session.declare_publisher(events_key(fleet), congestion_control=block)
+        # exactly the neighbours' s keys: no wildcard, so nothing else can reach the controller
+        self._subs = [session.declare_subscriber(key, self._make_on_s(robot_of_key(key))) for key in self.subscribed]
+        self._live = session.liveliness().declare_subscriber(alive_key(fleet, "*"), self._on_liveliness, history=True)
+        self._epoch = session.declare_subscriber(
+            epoch_key(fleet), lambda sample: loop.call_soon_threadsafe(inbound.on_epoch, sample.payload.to_bytes()[:64]))
+        # last: once others see this robot alive, everything it listens to is in place
+        self._token = session.liveliness().declare_token(alive_key(fleet, robot))
+        self.closed = False
+
+    def _make_on_s(self, sender: str):
+        loop, inbound = self._loop, self._inbound
+
+        def on_s(sample: zenoh.Sample) -> None:
+            payload = sample.payload
+            if len(payload) > MAX_S_BYTES:
+                loop.call_soon_threadsafe(inbound.on_oversized, sender)
+                return
+            loop.call_soon_threadsafe(inbound.on_s, sender, payload.to_bytes())
+
+        return on_s
+
+    def _on_liveliness(self, sample: zenoh.Sample) -> None:
+        robot = robot_of_key(str(sample.key_expr))
+        if robot in self._neighbours:
+            self._loop.call_soon_threadsafe(self._inbound.on_alive, robot, sample.kind == zenoh.SampleKind.PUT)
+
+    def publish_s(self, payload: bytes) -> None:
+        if not self.closed:
+            self._pub_s.put(payload)
+
+    def publish_telemetry(self, payload: bytes) -> None:
+        if not self.closed:
+            self._pub_tel.put(payload)
+
+    def publish_event(self, payload: bytes) -> None:
+        if not self.closed:
+            self._pub_ev.put(payload)
+
+    def close(self) -> None:
+        self.closed = True
+        for sub in self._subs:
+            sub.undeclare()
+        self._live.undeclare()
+        self._epoch.undeclare()
+        self._token.undeclare()
+        for pub in (self._pub_s, self._pub_tel, self._pub_ev):
+            pub.undeclare()

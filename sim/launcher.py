@@ -1,0 +1,356 @@
+"""`pathsync up`: the router, the recorder and one agent process per robot, on this machine.
+
+The launcher hands every agent the same start epoch; after it the control loops
+run on their own.  It shows a live line (simulated time, robots alive, the
+coordination spread, from the telemetry), stops everything at the end or on
+Ctrl-C / SIGTERM (SIGTERM first, SIGKILL after a grace period), and writes the
+run directory from the recording.  Children die with the launcher even when it
+is SIGKILLed: each sets PR_SET_PDEATHSIG at start and checks its parent.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import math
+import os
+import signal
+import socket
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import msgpack
+import numpy as np
+
+from agent.messages import epoch_key, robot_of_key
+from agent.process import PARENT_ENV
+from agent.zconfig import zenoh_config
+from sim import rundir
+from sim.fleet import simulate
+from sim.metrics import compute_metrics, spread
+from sim.recording import read_recording
+from sim.runs import nominal_speeds
+from sim.scenario import Scenario, load_scenario
+
+
+class FleetError(RuntimeError):
+    """The fleet could not be started or run."""
+
+
+def free_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@dataclass(frozen=True)
+class FleetOptions:
+    time_scale: float = 1.0
+    duration_s: float | None = None
+    mode: str = "client"  # "client": a router star; "peer": robots link only to their neighbours
+    port: int | None = None  # router port (default: a free one)
+    grace_s: float = 3.0
+    late_s: dict[str, float] = field(default_factory=dict)  # robot -> simulated seconds after the epoch
+    progress: bool = True
+    compare_sim: bool = True
+    start_timeout_s: float = 60.0
+    publish_rate_hz: float | None = None  # None: every control step
+    compensate_delay: bool = False
+
+
+@dataclass
+class Child:
+    role: str
+    name: str
+    proc: asyncio.subprocess.Process
+
+    @property
+    def pid(self) -> int:
+        return self.proc.pid
+
+
+def _cmd(*args: str) -> list[str]:
+    return [sys.executable, "-m", "sim.cli", *args]
+
+
+class Launcher:
+    def __init__(self, sc: Scenario, out: Path, opts: FleetOptions) -> None:
+        self.sc = sc
+        self.out = out
+        self.opts = opts
+        self.children: list[Child] = []
+        self.stop = asyncio.Event()
+        self.interrupted = ""
+        self.started_s: float | None = None
+        self.latest: dict[str, dict[str, Any]] = {}
+        self.alive: set[str] = set()
+        self.env = dict(os.environ, **{PARENT_ENV: str(os.getpid())})
+        self.env.setdefault("PYTHONUNBUFFERED", "1")
+
+    async def spawn(self, role: str, name: str, args: list[str], log: Path) -> Child:
+        fh = open(log, "ab")
+        proc = await asyncio.create_subprocess_exec(*args, stdout=fh, stderr=fh, stdin=asyncio.subprocess.DEVNULL,
+                                                    env=self.env, start_new_session=True, cwd=os.getcwd())
+        fh.close()
+        child = Child(role, name, proc)
+        self.children.append(child)
+        return child
+
+    async def wait_for_port(self, port: int, timeout_s: float = 15.0) -> None:
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            try:
+                _, w = await asyncio.open_connection("127.0.0.1", port)
+                w.close()
+                return
+            except OSError:
+                await asyncio.sleep(0.05)
+        raise FleetError(f"the router did not listen on port {port} within {timeout_s:g} s")
+
+    async def wait_for_file_line(self, log: Path, text: str, child: Child, timeout_s: float = 15.0) -> None:
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            if log.exists() and text in log.read_text(errors="replace"):
+                return
+            if child.proc.returncode is not None:
+                break
+            await asyncio.sleep(0.05)
+        raise FleetError(f"the {child.role} did not start (see {log})")
+
+    async def terminate(self, children: list[Child], grace_s: float) -> None:
+        live = [c for c in children if c.proc.returncode is None]
+        for c in live:
+            try:
+                os.killpg(c.pid, signal.SIGCONT)  # a paused child must run to see SIGTERM
+                c.proc.send_signal(signal.SIGTERM)
+            except ProcessLookupError:
+                pass
+        if live:
+            done, pending = await asyncio.wait([asyncio.ensure_future(c.proc.wait()) for c in live], timeout=grace_s)
+            for c in live:
+                if c.proc.returncode is None:
+                    try:
+                        os.killpg(c.pid, signal.SIGKILL)
+                    except ProcessLookupError:
+                        pass
+                    await c.proc.wait()
+
+    def on_telemetry(self, robot: str, payload: bytes) -> None:
+        try:
+            m = msgpack.unpackb(payload, raw=False)
+        except Exception:
+            return
+        if isinstance(m, dict):
+            self.latest[robot] = m
+
+    def on_alive(self, robot: str, alive: bool) -> None:
+        (self.alive.add if alive else self.alive.discard)(robot)
+
+    def progress_line(self, end_s: float) -> str:
+        ts = [m.get("t", 0.0) for m in self.latest.values() if isinstance(m.get("t"), (int, float))]
+        gs = [m.get("gamma") for m in self.latest.values() if isinstance(m.get("gamma"), (int, float))]
+        t = max(ts) if ts else 0.0
+        sp = (max(gs) - min(gs)) if len(gs) > 1 else float("nan")
+        frac = min(1.0, t / end_s) if end_s > 0 else 1.0
+        bar = "#" * int(24 * frac)
+        return (f"\rup [{bar:<24}] t = {t:7.2f} / {end_s:g} s   alive {len(self.alive)}/{len(self.sc.robots)}"
+                f"   spread {sp:9.3g}")
+
+    async def run(self) -> dict[str, Any]:
+        import zenoh
+
+        sc, opts, out = self.sc, self.opts, self.out
+        loop = asyncio.get_running_loop()
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            loop.add_signal_handler(sig, self._interrupt, sig)
+        logs = out / "logs"
+        logs.mkdir(exist_ok=True)
+        duration = opts.duration_s if opts.duration_s is not None else sc.duration_s
+        scenario_file = out / "scenario.toml"
+        n = len(sc.robots)
+        port = opts.port or free_port()
+        router_ep = f"tcp/127.0.0.1:{port}"
+        started = time.time()
+        launch_t0 = time.monotonic()
+        epoch = None
+        try:
+            peer = opts.mode == "peer"
+            if peer:
+                # no router: robots link only to their neighbours, plus the recorder and this monitor
+                rec_ep, mon_ep = (f"tcp/127.0.0.1:{free_port()}" for _ in range(2))
+                router = None
+                rec_args = ["--mode", "peer", "--listen", rec_ep]
+                monitor_conf = zenoh_config("peer", listen=[mon_ep])
+                infra = [rec_ep, mon_ep]
+            else:
+                router = await self.spawn("router", "router", _cmd("router", "--listen", router_ep), logs / "router.log")
+                await self.wait_for_port(port)
+                rec_args = ["--connect", router_ep]
+                monitor_conf = zenoh_config("client", connect=[router_ep])
+                infra = [router_ep]
+            recorder = await self.spawn("recorder", "recorder", _cmd(
+                "record", "--fleet", sc.fleet, "--out", str(out / "recording.mcap"), *rec_args), logs / "recorder.log")
+            await self.wait_for_file_line(logs / "recorder.log", "recorder ready", recorder)
+            peer_ports = {r: free_port() for r in sc.robot_ids} if peer else {}
+            with zenoh.open(monitor_conf) as session:
+                subs = [
+                    session.declare_subscriber(f"pathsync/{sc.fleet}/*/telemetry", lambda s: loop.call_soon_threadsafe(
+                        self.on_telemetry, robot_of_key(str(s.key_expr)), s.payload.to_bytes())),
+                    session.liveliness().declare_subscriber(f"pathsync/{sc.fleet}/alive/*", lambda s: loop.call_soon_threadsafe(
+                        self.on_alive, robot_of_key(str(s.key_expr)), s.kind == zenoh.SampleKind.PUT), history=True),
+                ]
+                epoch_pub = session.declare_publisher(epoch_key(sc.fleet))
+
+                def agent_args(robot: str) -> list[str]:
+                    args = ["agent", str(scenario_file), "--robot", robot, "--time-scale", repr(opts.time_scale),
+                            "--epoch", "announce", "--duration", repr(duration)]
+                    if opts.publish_rate_hz:
+                        args += ["--publish-rate", repr(opts.publish_rate_hz)]
+                    if opts.compensate_delay:
+                        args.append("--compensate-delay")
+                    if peer:
+                        args += ["--mode", "peer", "--listen", f"tcp/127.0.0.1:{peer_ports[robot]}"]
+                        # each link once: the later robot of a pair connects to the earlier one
+                        for j in sc.topology.neighbours(robot):
+                            if sc.topology.index[j] < sc.topology.index[robot]:
+                                args += ["--connect", f"tcp/127.0.0.1:{peer_ports[j]}"]
+                    for ep in infra:
+                        args += ["--connect", ep]
+                    return args
+
+                agents = []
+                first = [r for r in sc.robot_ids if opts.late_s.get(r, 0.0) <= 0]
+                for robot in first:
+                    agents.append(await self.spawn("agent", robot, _cmd(*agent_args(robot)), logs / f"{robot}.log"))
+                # every robot is up and waiting: now the one shared start epoch
+                deadline = time.monotonic() + self.opts.start_timeout_s
+                while not self.stop.is_set() and not self.alive >= set(first):
+                    if time.monotonic() > deadline or any(a.proc.returncode is not None for a in agents):
+                        missing = sorted(set(first) - self.alive)
+                        raise FleetError(f"robots did not come up within {self.opts.start_timeout_s:g} s: "
+                                           f"{', '.join(missing[:10])}")
+                    await asyncio.sleep(0.02)
+                epoch = time.time() + 0.5
+                self.started_s = time.monotonic() - launch_t0
+                announce = msgpack.packb({"epoch": epoch})
+                epoch_pub.put(announce)
+                last_announce = time.monotonic()
+                late = sorted((opts.late_s[r], r) for r in sc.robot_ids if r not in first)
+                # run until every agent has finished its duration, or we are stopped
+                end_wall = epoch + (duration + max(opts.late_s.values(), default=0.0)) / opts.time_scale + 10.0 + 0.05 * n
+                while not self.stop.is_set() and (late or any(a.proc.returncode is None for a in agents)):
+                    if late and time.time() >= epoch + late[0][0] / opts.time_scale:
+                        robot = late.pop(0)[1]
+                        agents.append(await self.spawn("agent", robot, _cmd(*agent_args(robot)), logs / f"{robot}.log"))
+                    if time.monotonic() - last_announce > 0.25:
+                        epoch_pub.put(announce)  # for robots that start late
+                        last_announce = time.monotonic()
+                    if time.time() > end_wall:
+                        self.interrupted = "agents overran their duration"
+                        break
+                    if opts.progress and sys.stderr.isatty():
+                        sys.stderr.write(self.progress_line(duration))
+                        sys.stderr.flush()
+                    try:
+                        await asyncio.wait_for(self.stop.wait(), 0.1)
+                    except asyncio.TimeoutError:
+                        pass
+                if opts.progress and sys.stderr.isatty():
+                    sys.stderr.write(self.progress_line(duration) + "\n")
+                for sub in subs:
+                    sub.undeclare()
+                epoch_pub.undeclare()
+            await self.terminate(agents, opts.grace_s)
+            await asyncio.sleep(0.3)  # the recorder drains what is in flight
+            await self.terminate([recorder], max(opts.grace_s, 5.0))
+            if router is not None:
+                await self.terminate([router], opts.grace_s)
+        finally:
+            await self.terminate(self.children, opts.grace_s)
+        wall = time.time() - started
+        return {"epoch_unix": epoch, "router_endpoint": None if opts.mode == "peer" else router_ep,
+                "mode": opts.mode, "time_scale": opts.time_scale, "wall_time_s": wall,
+                "startup_s": self.started_s,
+                "processes": [{"role": c.role, "name": c.name, "pid": c.pid, "returncode": c.proc.returncode}
+                              for c in self.children],
+                "interrupted": self.interrupted or None}
+
+    def _interrupt(self, sig: int) -> None:
+        self.interrupted = signal.Signals(sig).name
+        self.stop.set()
+
+    async def _sleep_until_wall(self, wall: float) -> None:
+        delay = wall - time.time()
+        if delay > 0:
+            try:
+                await asyncio.wait_for(self.stop.wait(), delay)
+            except asyncio.TimeoutError:
+                pass
+
+
+def compare_with_sim(sc: Scenario, ts, duration_s: float) -> dict[str, Any]:
+    """How far the fleet ended from `pathsync sim` on the same scenario."""
+    res = simulate(sc, duration_s=duration_s)
+    sim_ts = res.timeseries
+    common = np.intersect1d(np.round(ts.t, 9), np.round(sim_ts.t, 9))
+    if common.size == 0:
+        return {}
+    ka = np.searchsorted(np.round(ts.t, 9), common)
+    kb = np.searchsorted(np.round(sim_ts.t, 9), common)
+    cols = [sim_ts.robots.index(r) for r in ts.robots]
+    dg = ts["gamma"][ka] - sim_ts["gamma"][kb][:, cols]
+    dv = ts["v"][ka] - sim_ts["v"][kb][:, cols]
+    last_a, last_b = ka[-1], kb[-1]
+    sp_fleet = spread(ts)[last_a]
+    sp_sim = spread(sim_ts)[last_b]
+
+    def nmax(x):
+        return float(np.nanmax(np.abs(x))) if np.isfinite(x).any() else None
+
+    return {"t_compared_s": float(common[-1]),
+            "final_speed_diff_mps": {r: float(dv[-1, i]) for i, r in enumerate(ts.robots)},
+            "final_spread_fleet": float(sp_fleet), "final_spread_sim": float(sp_sim),
+            "max_abs_gamma_diff": nmax(dg), "max_abs_speed_diff_mps": nmax(dv)}
+
+
+def run_fleet(sc: Scenario, out: str | os.PathLike[str], opts: FleetOptions) -> tuple[Path, dict[str, Any], bool]:
+    t0 = time.time()
+    d = rundir.begin(out)
+    duration = opts.duration_s if opts.duration_s is not None else sc.duration_s
+    sc_run = sc.replace(duration_s=duration)
+    rundir.write_scenario(d, sc_run)
+    sc_run = load_scenario(d / "scenario.toml")  # exactly what the agents read
+    launch = asyncio.run(Launcher(sc_run, d, opts).run())
+    rec = read_recording(d / "recording.mcap")
+    ts = rec.timeseries(sc_run.robot_ids)
+    rundir.write_timeseries(d, ts)
+    rundir.write_events(d, rec.events)
+    metrics = fleet_metrics(sc_run, rec, ts)
+    if opts.compare_sim and ts.t.size:
+        metrics["difference_from_sim"] = compare_with_sim(sc_run, ts, duration)
+    rundir.write_json(d / "metrics.json", metrics)
+    rundir.write_json(d / "meta.json", rundir.meta(sc_run, kind="fleet", started_unix=t0, **launch,
+                                                   recording={"messages": rec.messages, "truncated": rec.truncated}))
+    rundir.finish(d)
+    return d, metrics, launch["interrupted"] is None
+
+
+def fleet_metrics(sc: Scenario, rec, ts) -> dict[str, Any]:
+    per_robot = {}
+    for r in sc.robot_ids:
+        last = rec.last_telemetry(r)
+        per_robot[r] = {k: last.get(k) for k in ("ticks", "deadline_misses", "vd_out_of_range", "published",
+                                                  "rx", "drops", "degree")}
+    vd_count = sum(int(p["vd_out_of_range"] or 0) for p in per_robot.values())
+    if ts.t.size == 0:
+        return {"kind": "fleet", "robots": per_robot, "error": "no telemetry was recorded"}
+    m = compute_metrics(ts, vmin=sc.speed.vmin_mps, vmax=sc.speed.vmax_mps, nominal_speed=nominal_speeds(sc),
+                        vd_out_of_range=vd_count)
+    ticks = sum(int(p["ticks"] or 0) for p in per_robot.values())
+    misses = sum(int(p["deadline_misses"] or 0) for p in per_robot.values())
+    m.update(kind="fleet", robots=per_robot, s_messages_recorded=dict(rec.s_messages),
+             deadline_miss_fraction=misses / ticks if ticks else None,
+             dropped_on_wire=dict(rec.dropped))
+    return m

@@ -1,0 +1,179 @@
+"""The fleet recorder: every s message, telemetry sample, liveliness change and event, into recording.mcap.
+
+It subscribes to `pathsync/<fleet>/**` and to the fleet's liveliness tokens and
+writes JSON-schema channels (Foxglove opens them).  Zenoh callbacks only copy
+bytes and hand them to the event loop; the loop decodes and writes.  The open
+chunk is flushed to the file every FLUSH_S, so a SIGKILL loses at most that.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import math
+import signal
+import sys
+import time
+from collections import Counter
+from typing import Any
+
+import msgpack
+from mcap.writer import CompressionType, Writer
+
+from agent.messages import Drop, decode_s, robot_of_key
+from agent.process import die_with_parent
+from agent.zconfig import zenoh_config
+
+FLUSH_S = 0.25
+MAX_RECORDED_BYTES = 64 * 1024
+
+S_SCHEMA = {"title": "pathsync.S", "type": "object", "properties": {
+    "id": {"type": "string"}, "seq": {"type": "integer"}, "s": {"type": "number"}, "t": {"type": "number"}}}
+TELEMETRY_SCHEMA = {"title": "pathsync.Telemetry", "type": "object", "properties": {
+    "id": {"type": "string"}, "seq": {"type": "integer"}, "t": {"type": "number"},
+    **{c: {"type": "number"} for c in ("x", "y", "psi", "s", "gamma", "x1", "y1", "psi1", "v", "vd", "r", "F",
+                                       "N", "V2")},
+    "degree": {"type": "integer"}, "ticks": {"type": "integer"}, "deadline_misses": {"type": "integer"},
+    "vd_out_of_range": {"type": "integer"}, "published": {"type": "integer"},
+    "rx": {"type": "object"}, "drops": {"type": "object"}}}
+ALIVE_SCHEMA = {"title": "pathsync.Liveliness", "type": "object", "properties": {
+    "robot": {"type": "string"}, "alive": {"type": "boolean"}}}
+EVENT_SCHEMA = {"title": "pathsync.Event", "type": "object", "properties": {
+    "t": {"type": "number"}, "kind": {"type": "string"}, "robot": {"type": "string"},
+    "detail": {"type": "string"}, "by": {"type": "string"}}}
+DROPPED_SCHEMA = {"title": "pathsync.Dropped", "type": "object", "properties": {
+    "key": {"type": "string"}, "reason": {"type": "string"}, "bytes": {"type": "integer"}}}
+
+
+def _clean(obj: Any, depth: int = 0) -> Any:
+    """JSON-safe copy: non-finite floats become null, keys become strings, depth is bounded."""
+    if depth > 4:
+        return None
+    if isinstance(obj, float):
+        return obj if math.isfinite(obj) else None
+    if isinstance(obj, (bool, int, str)) or obj is None:
+        return obj
+    if isinstance(obj, dict):
+        return {str(k): _clean(v, depth + 1) for k, v in list(obj.items())[:64]}
+    if isinstance(obj, (list, tuple)):
+        return [_clean(v, depth + 1) for v in obj[:64]]
+    return None
+
+
+class Recorder:
+    def __init__(self, fleet: str, fh) -> None:
+        self.fleet = fleet
+        self.prefix = f"pathsync/{fleet}/"
+        self.fh = fh
+        self.w = Writer(fh, compression=CompressionType.NONE)
+        self.w.start(profile="", library="pathsync")
+        self.schemas = {name: self.w.register_schema(name=schema["title"], encoding="jsonschema",
+                                                     data=json.dumps(schema).encode())
+                        for name, schema in (("s", S_SCHEMA), ("telemetry", TELEMETRY_SCHEMA),
+                                             ("alive", ALIVE_SCHEMA), ("events", EVENT_SCHEMA),
+                                             ("dropped", DROPPED_SCHEMA))}
+        self.channels: dict[str, int] = {}
+        self.seq: Counter = Counter()
+        self.counts: Counter = Counter()
+        self.last_flush = time.monotonic()
+
+    def channel(self, topic: str, kind: str) -> int:
+        cid = self.channels.get(topic)
+        if cid is None:
+            cid = self.w.register_channel(topic=topic, message_encoding="json", schema_id=self.schemas[kind])
+            self.channels[topic] = cid
+        return cid
+
+    def write(self, topic: str, kind: str, obj: dict[str, Any], log_ns: int, pub_ns: int | None = None) -> None:
+        cid = self.channel(topic, kind)
+        self.seq[cid] += 1
+        data = json.dumps(_clean(obj), separators=(",", ":"), allow_nan=False).encode()
+        self.w.add_message(channel_id=cid, log_time=log_ns, data=data,
+                           publish_time=log_ns if pub_ns is None else pub_ns, sequence=self.seq[cid])
+        self.counts[kind] += 1
+        now = time.monotonic()
+        if now - self.last_flush >= FLUSH_S:
+            self.flush()
+
+    def flush(self) -> None:
+        self.w.flush()
+        self.last_flush = time.monotonic()
+
+    def on_sample(self, key: str, payload: bytes, log_ns: int) -> None:
+        if not key.startswith(self.prefix):
+            return
+        rest = key[len(self.prefix):].split("/")
+        if len(rest) == 2 and rest[1] == "s":
+            msg = decode_s(payload, rest[0])
+            if isinstance(msg, Drop):
+                self.write(self.prefix + "dropped", "dropped", {"key": key, "reason": msg.value, "bytes": len(payload)},
+                           log_ns)
+            else:
+                self.write(key, "s", {"id": msg.robot, "seq": msg.seq, "s": msg.s, "t": msg.t}, log_ns,
+                           max(0, int(msg.t * 1e9)))
+            return
+        kind = "telemetry" if len(rest) == 2 and rest[1] == "telemetry" else "events" if rest == ["events"] else None
+        obj = None
+        if kind is not None and len(payload) <= MAX_RECORDED_BYTES:
+            try:
+                obj = msgpack.unpackb(payload, raw=False)
+            except Exception:
+                obj = None
+        if not isinstance(obj, dict):
+            self.write(self.prefix + "dropped", "dropped", {"key": key, "reason": "undecodable", "bytes": len(payload)},
+                       log_ns)
+            return
+        self.write(key, kind, obj, log_ns)
+
+    def on_alive(self, key: str, alive: bool, log_ns: int) -> None:
+        self.write(self.prefix + "alive", "alive", {"robot": robot_of_key(key), "alive": alive}, log_ns)
+
+    def event(self, kind: str, robot: str, detail: str, t: float) -> None:
+        self.write(self.prefix + "events", "events", {"t": t, "kind": kind, "robot": robot, "detail": detail,
+                                                      "by": "recorder"}, time.time_ns())
+
+    def finish(self) -> None:
+        self.w.finish()
+        self.fh.flush()
+
+
+def run_recorder(fleet: str, connect: list[str], out: str, *, mode: str = "client", listen: list[str] | None = None) -> int:
+    import zenoh
+
+    die_with_parent()
+
+    async def main() -> int:
+        loop = asyncio.get_running_loop()
+        stop = asyncio.Event()
+        for sig in (signal.SIGTERM, signal.SIGINT):
+            loop.add_signal_handler(sig, stop.set)
+        with open(out, "wb") as fh:
+            rec = Recorder(fleet, fh)
+
+            def on_sample(sample: zenoh.Sample) -> None:
+                loop.call_soon_threadsafe(rec.on_sample, str(sample.key_expr), sample.payload.to_bytes(),
+                                          time.time_ns())
+
+            def on_alive(sample: zenoh.Sample) -> None:
+                loop.call_soon_threadsafe(rec.on_alive, str(sample.key_expr),
+                                          sample.kind == zenoh.SampleKind.PUT, time.time_ns())
+
+            conf = zenoh_config(mode, connect=connect, listen=listen or ())
+            with zenoh.open(conf) as session:
+                subs = [session.declare_subscriber(f"pathsync/{fleet}/**", on_sample),
+                        session.liveliness().declare_subscriber(f"pathsync/{fleet}/alive/*", on_alive, history=True)]
+                print("recorder ready", flush=True)
+                while not stop.is_set():
+                    try:
+                        await asyncio.wait_for(stop.wait(), FLUSH_S)
+                    except asyncio.TimeoutError:
+                        rec.flush()
+                for sub in subs:
+                    sub.undeclare()
+            await asyncio.sleep(0)  # samples already handed over are written before the file closes
+            rec.finish()
+            print(f"recorder wrote {sum(rec.counts.values())} messages: "
+                  + ", ".join(f"{k}={v}" for k, v in sorted(rec.counts.items())), file=sys.stderr)
+        return 0
+
+    return asyncio.run(main())
