@@ -11,7 +11,8 @@ from agent.paths import Frame
 
 def wrap_angle(a: np.ndarray) -> np.ndarray:
     """Wrap to (-pi, pi]."""
-    return xp.pi - (xp.pi - a) % (2.0 * xp.pi)
+    w = xp.pi - (xp.pi - a) % (2.0 * xp.pi)
+    return xp.where(w <= -xp.pi, w + 2.0 * xp.pi, w)  # (pi - a) mod 2 pi may round up to 2 pi
 
 
 def frenet_errors(X: np.ndarray, Y: np.ndarray, psiB: np.ndarray, f: Frame) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

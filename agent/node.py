@@ -23,6 +23,7 @@ from agent.frenet import wrap_angle
 from agent.messages import Drop, SMessage, decode_s
 from agent.paths import PathOf
 from agent.rk4 import rk4_step
+from agent.speed import outside_limits
 from sim.scenario import Scenario
 
 S_RATE_FACTOR = 4.0  # |s-dot| = |k1 x1 + v cos psi1| can exceed vmax in the transient
@@ -143,7 +144,7 @@ class RobotNode:
 
         y_next, ev = rk4_step(rhs, self.state, dt)
         self.count.ticks += 1
-        if not (self.sc.speed.vmin_mps <= ev.vd <= self.sc.speed.vmax_mps):
+        if outside_limits(ev.vd, self.sc.speed.vmin_mps, self.sc.speed.vmax_mps):
             self.count.vd_out_of_range += 1
         if n % self.opts.telemetry_every == 0:
             self.publish_telemetry(self.telemetry(t, n, ev))

@@ -151,6 +151,9 @@ class AgentProcess:
         self.event("stop", self.opts.robot, f"tick {n}")
         await asyncio.sleep(0.1)  # let the last samples leave before the session closes
         self.transport.close()
+        c = self.node.count
+        print(f"agent {self.opts.robot}: stopped at tick {n} after {c.ticks} ticks, {c.deadline_misses} deadline "
+              f"misses, {c.published} s published, received {dict(c.rx)}, dropped {dict(c.drops)}", file=sys.stderr)
         return 0
 
     async def _until_stop(self, aw) -> None:

@@ -44,6 +44,7 @@ class ZenohTransport:
                  loop: asyncio.AbstractEventLoop, inbound: Inbound) -> None:
         self._loop = loop
         self._inbound = inbound
+        self.closed = False
         self._neighbours = frozenset(neighbours)
         self.subscribed = tuple(s_key(fleet, j) for j in sorted(neighbours))
         self._pub_s = session.declare_publisher(s_key(fleet, robot), express=True)
@@ -55,27 +56,34 @@ class ZenohTransport:
         self._subs = [session.declare_subscriber(key, self._make_on_s(robot_of_key(key))) for key in self.subscribed]
         self._live = session.liveliness().declare_subscriber(alive_key(fleet, "*"), self._on_liveliness, history=True)
         self._epoch = session.declare_subscriber(
-            epoch_key(fleet), lambda sample: loop.call_soon_threadsafe(inbound.on_epoch, sample.payload.to_bytes()[:64]))
+            epoch_key(fleet), lambda sample: self._hand_over(inbound.on_epoch, sample.payload.to_bytes()[:64]))
         # last: once others see this robot alive, everything it listens to is in place
         self._token = session.liveliness().declare_token(alive_key(fleet, robot))
-        self.closed = False
 
     def _make_on_s(self, sender: str):
         loop, inbound = self._loop, self._inbound
 
         def on_s(sample: zenoh.Sample) -> None:
+            if self.closed:  # Zenoh may still deliver samples after close
+                return
             payload = sample.payload
             if len(payload) > MAX_S_BYTES:
-                loop.call_soon_threadsafe(inbound.on_oversized, sender)
-                return
-            loop.call_soon_threadsafe(inbound.on_s, sender, payload.to_bytes())
+                self._hand_over(inbound.on_oversized, sender)
+            else:
+                self._hand_over(inbound.on_s, sender, payload.to_bytes())
 
         return on_s
 
+    def _hand_over(self, fn, *args) -> None:
+        try:
+            self._loop.call_soon_threadsafe(fn, *args)
+        except RuntimeError:  # the loop has closed: the process is exiting
+            pass
+
     def _on_liveliness(self, sample: zenoh.Sample) -> None:
         robot = robot_of_key(str(sample.key_expr))
-        if robot in self._neighbours:
-            self._loop.call_soon_threadsafe(self._inbound.on_alive, robot, sample.kind == zenoh.SampleKind.PUT)
+        if robot in self._neighbours and not self.closed:
+            self._hand_over(self._inbound.on_alive, robot, sample.kind == zenoh.SampleKind.PUT)
 
     def publish_s(self, payload: bytes) -> None:
         if not self.closed:

@@ -9,6 +9,8 @@ import zenoh
 
 DEFAULT_ROUTER = "tcp/127.0.0.1:7447"
 
+LEASE_MS = 1000  # a frozen (SIGSTOPped) robot's token goes after about 0.75 s instead of 9 s
+
 
 def zenoh_config(mode: str, *, listen: Sequence[str] = (), connect: Sequence[str] = (),
                  extra: dict[str, object] | None = None) -> zenoh.Config:
@@ -20,6 +22,8 @@ def zenoh_config(mode: str, *, listen: Sequence[str] = (), connect: Sequence[str
     conf.insert_json5("scouting/gossip/enabled", "false")
     conf.insert_json5("listen/endpoints", json.dumps(list(listen)))
     conf.insert_json5("connect/endpoints", json.dumps(list(connect)))
+    if mode != "router":
+        conf.insert_json5("transport/link/tx/lease", str(LEASE_MS))
     for key, value in (extra or {}).items():
         conf.insert_json5(key, json.dumps(value))
     return conf

@@ -20,6 +20,7 @@ from agent.closedloop import PSI, S, V, R, X, Y, Evaluation, evaluate
 from agent.coordination import coordination_state
 from agent.frenet import wrap_angle
 from agent.rk4 import rk4_step
+from agent.speed import outside_limits
 from sim.scenario import Scenario
 from sim.timeseries import COLUMNS, Timeseries
 
@@ -69,7 +70,7 @@ def simulate(sc: Scenario, *, duration_s: float | None = None, record_every: int
         else:
             _, ev = rhs(y)
             y_next = y
-        out_of_range += int(np.count_nonzero((ev.vd < vmin) | (ev.vd > vmax)))
+        out_of_range += int(np.count_nonzero(outside_limits(ev.vd, vmin, vmax)))
         if record and n % every == 0:
             times[k] = n * dt
             for c, vals in _record_values(y, ev).items():

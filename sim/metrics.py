@@ -7,6 +7,7 @@ from typing import Any
 
 import numpy as np
 
+from agent.speed import outside_limits
 from sim.timeseries import Timeseries
 
 THRESHOLDS = (1e-3, 1e-2)
@@ -42,7 +43,7 @@ def compute_metrics(ts: Timeseries, *, vmin: float, vmax: float, nominal_speed: 
     path_after = {c: _num(float(np.nanmax(np.abs(ts[c][after])))) if after.any() else None for c in ("x1", "y1", "psi1")}
     vd = ts["vd"]
     if vd_out_of_range is None:
-        vd_out_of_range = int(np.count_nonzero((vd < vmin) | (vd > vmax)))
+        vd_out_of_range = int(np.count_nonzero(outside_limits(vd, vmin, vmax)))
     final_v = {r: _num(ts["v"][last, i]) for i, r in enumerate(ts.robots)}
     speed_err = [abs(final_v[r] - nominal_speed[r]) for r in ts.robots if final_v[r] is not None]
     return {

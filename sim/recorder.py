@@ -25,6 +25,8 @@ from agent.process import die_with_parent
 from agent.zconfig import zenoh_config
 
 FLUSH_S = 0.25
+_U32 = 2**32
+_U63 = 2**63 - 1
 MAX_RECORDED_BYTES = 64 * 1024
 
 S_SCHEMA = {"title": "pathsync.S", "type": "object", "properties": {
@@ -65,7 +67,7 @@ class Recorder:
         self.fleet = fleet
         self.prefix = f"pathsync/{fleet}/"
         self.fh = fh
-        self.w = Writer(fh, compression=CompressionType.NONE)
+        self.w = Writer(fh, compression=CompressionType.ZSTD)
         self.w.start(profile="", library="pathsync")
         self.schemas = {name: self.w.register_schema(name=schema["title"], encoding="jsonschema",
                                                      data=json.dumps(schema).encode())
@@ -88,8 +90,10 @@ class Recorder:
         cid = self.channel(topic, kind)
         self.seq[cid] += 1
         data = json.dumps(_clean(obj), separators=(",", ":"), allow_nan=False).encode()
-        self.w.add_message(channel_id=cid, log_time=log_ns, data=data,
-                           publish_time=log_ns if pub_ns is None else pub_ns, sequence=self.seq[cid])
+        # out-of-range times or sequences would leave the MCAP writer corrupted: clamp them
+        pub = log_ns if pub_ns is None else min(max(0, pub_ns), _U63)
+        self.w.add_message(channel_id=cid, log_time=log_ns, data=data, publish_time=pub,
+                           sequence=self.seq[cid] % _U32)
         self.counts[kind] += 1
         now = time.monotonic()
         if now - self.last_flush >= FLUSH_S:
@@ -110,7 +114,7 @@ class Recorder:
                            log_ns)
             else:
                 self.write(key, "s", {"id": msg.robot, "seq": msg.seq, "s": msg.s, "t": msg.t}, log_ns,
-                           max(0, int(msg.t * 1e9)))
+                           int(max(0.0, min(msg.t, 9e9)) * 1e9))
             return
         kind = "telemetry" if len(rest) == 2 and rest[1] == "telemetry" else "events" if rest == ["events"] else None
         obj = None

@@ -21,7 +21,13 @@ from mcap.stream_reader import StreamReader
 
 from sim.timeseries import COLUMNS, Timeseries
 
-TRUNCATION_ERRORS = (McapError, struct.error, ValueError, EOFError)
+try:
+    from zstandard import ZstdError
+except ImportError:  # pragma: no cover - zstandard comes with mcap
+    ZstdError = ValueError  # type: ignore[misc,assignment]
+
+# what a stream cut short raises somewhere inside a record
+TRUNCATION_ERRORS = (McapError, struct.error, ValueError, EOFError, RuntimeError, ZstdError)
 
 
 @dataclass
@@ -33,7 +39,6 @@ class Recording:
     last_log_ns: int = 0
     telemetry: dict[str, list[dict[str, Any]]] = field(default_factory=dict)
     s_messages: Counter = field(default_factory=Counter)
-    s_seen_by_topic: Counter = field(default_factory=Counter)
     events: list[tuple[float, str, str, str]] = field(default_factory=list)
     alive: list[tuple[int, str, bool]] = field(default_factory=list)
     dropped: Counter = field(default_factory=Counter)
