@@ -57,9 +57,10 @@ def evaluate(state: np.ndarray, paths: PathSet | PathOf, gains: Gains, coord: Co
     `neighbour_sum[i]` is sum_j a_ij gamma_j over robot i's neighbours and `degree[i]`
     their count: the only information robot i has about the others.
     """
-    psiB, v, r, s = state[PSI], state[V], state[R], state[S]
+    # one robot: plain floats, several times faster than numpy scalars
+    Xq, Yq, psiB, v, r, s = state.tolist() if state.ndim == 1 else state
     f = paths.frame(s)
-    x1, y1, psi1 = frenet_errors(state[X], state[Y], psiB, f)
+    x1, y1, psi1 = frenet_errors(Xq, Yq, psiB, f)
     gamma = coordination_state(s, coord.lam, coord.phi)
     u = disagreement(gamma, degree, neighbour_sum)
     vd = desired_speed(u, coord.lam, coord.va_hat, coord.vb_hat)  # (13)

@@ -144,6 +144,7 @@ class AgentProcess:
             await self.clock.sleep_until(t)
             if self.clock.now_s() - t > dt:
                 self.node.count.deadline_misses += 1
+            self.transport.poll()
             self.node.step(n)
             n += 1
             if parent and n % 100 == 0 and os.getppid() != parent:

@@ -4,6 +4,13 @@ Two implementations share this interface: `ZenohTransport` (real time, here)
 and the simulated network of `sim` (virtual time).  The node cannot tell which
 it runs on: both call `Inbound.on_s(sender, payload)` and
 `Inbound.on_alive(robot, alive)` on the thread that runs the node.
+
+s messages are what a control tick consumes, so they are delivered when the
+runner calls `poll()` at the start of each tick: Zenoh queues them in a bounded
+ring per neighbour and no Python callback runs for them at all (a callback per
+message costs a thread wake-up and a GIL hand-off: a third of an agent's CPU at
+1 kHz).  Liveliness and the start epoch, rare and awaited, go through callbacks
+that hand them to the event loop with call_soon_threadsafe.
 """
 
 from __future__ import annotations
@@ -14,6 +21,9 @@ from typing import Protocol, Sequence
 import zenoh
 
 from agent.messages import MAX_S_BYTES, alive_key, epoch_key, events_key, robot_of_key, s_key, telemetry_key
+
+
+RING_CAPACITY = 64  # s messages held per neighbour between two control ticks (the oldest go first)
 
 
 class Inbound(Protocol):
@@ -28,6 +38,9 @@ class Inbound(Protocol):
 
 class Transport(Protocol):
     def publish_s(self, payload: bytes) -> None: ...
+
+    def poll(self) -> None:
+        """Deliver the s messages that have arrived since the last poll, in order."""
 
     def publish_telemetry(self, payload: bytes) -> None: ...
 
@@ -47,32 +60,19 @@ class ZenohTransport:
         self.closed = False
         self._neighbours = frozenset(neighbours)
         self.subscribed = tuple(s_key(fleet, j) for j in sorted(neighbours))
-        self._pub_s = session.declare_publisher(s_key(fleet, robot), express=True)
+        self._pub_s = session.declare_publisher(s_key(fleet, robot))
         # telemetry and events block rather than drop under congestion: recordings must hold every sample
         block = zenoh.CongestionControl.BLOCK
         self._pub_tel = session.declare_publisher(telemetry_key(fleet, robot), congestion_control=block)
         self._pub_ev = session.declare_publisher(events_key(fleet), congestion_control=block)
         # exactly the neighbours' s keys: no wildcard, so nothing else can reach the controller
-        self._subs = [session.declare_subscriber(key, self._make_on_s(robot_of_key(key))) for key in self.subscribed]
+        self._subs = [(robot_of_key(key), session.declare_subscriber(key, zenoh.handlers.RingChannel(RING_CAPACITY)))
+                      for key in self.subscribed]
         self._live = session.liveliness().declare_subscriber(alive_key(fleet, "*"), self._on_liveliness, history=True)
         self._epoch = session.declare_subscriber(
             epoch_key(fleet), lambda sample: self._hand_over(inbound.on_epoch, sample.payload.to_bytes()[:64]))
         # last: once others see this robot alive, everything it listens to is in place
         self._token = session.liveliness().declare_token(alive_key(fleet, robot))
-
-    def _make_on_s(self, sender: str):
-        loop, inbound = self._loop, self._inbound
-
-        def on_s(sample: zenoh.Sample) -> None:
-            if self.closed:  # Zenoh may still deliver samples after close
-                return
-            payload = sample.payload
-            if len(payload) > MAX_S_BYTES:
-                self._hand_over(inbound.on_oversized, sender)
-            else:
-                self._hand_over(inbound.on_s, sender, payload.to_bytes())
-
-        return on_s
 
     def _hand_over(self, fn, *args) -> None:
         try:
@@ -89,6 +89,18 @@ class ZenohTransport:
         if not self.closed:
             self._pub_s.put(payload)
 
+    def poll(self) -> None:
+        if self.closed:
+            return
+        inbound = self._inbound
+        for sender, sub in self._subs:
+            while (sample := sub.try_recv()) is not None:
+                payload = sample.payload
+                if len(payload) > MAX_S_BYTES:
+                    inbound.on_oversized(sender)
+                else:
+                    inbound.on_s(sender, payload.to_bytes())
+
     def publish_telemetry(self, payload: bytes) -> None:
         if not self.closed:
             self._pub_tel.put(payload)
@@ -99,7 +111,7 @@ class ZenohTransport:
 
     def close(self) -> None:
         self.closed = True
-        for sub in self._subs:
+        for _, sub in self._subs:
             sub.undeclare()
         self._live.undeclare()
         self._epoch.undeclare()

@@ -117,7 +117,7 @@ def _late(text: str) -> tuple[str, float]:
 
 
 def cmd_up(args: argparse.Namespace) -> int:
-    from sim.launcher import FleetOptions, run_fleet
+    from sim.launcher import FleetError, FleetOptions, run_fleet
     from sim.scenario import load_scenario
 
     sc = load_scenario(args.scenario)
@@ -128,7 +128,11 @@ def cmd_up(args: argparse.Namespace) -> int:
     opts = FleetOptions(time_scale=args.time_scale, duration_s=args.duration, mode=args.mode, port=args.port,
                         late_s=late, compare_sim=not args.no_compare, publish_rate_hz=args.publish_rate,
                         compensate_delay=args.compensate_delay)
-    d, metrics, complete = run_fleet(sc, args.out, opts)
+    try:
+        d, metrics, complete = run_fleet(sc, args.out, opts)
+    except FleetError as exc:
+        print(f"pathsync up: {exc} (logs in {args.out}/logs)", file=sys.stderr)
+        return 1
     sp = metrics.get("final_spread")
     speeds = metrics.get("final_speed_mps") or {}
     print(f"wrote {d}: final spread {sp if sp is None else format(sp, '.3g')}, speeds "

@@ -148,7 +148,12 @@ class Launcher:
     def on_alive(self, robot: str, alive: bool) -> None:
         (self.alive.add if alive else self.alive.discard)(robot)
 
+    def drain_telemetry(self) -> None:
+        while (sample := self.telemetry_sub.try_recv()) is not None:
+            self.on_telemetry(robot_of_key(str(sample.key_expr)), sample.payload.to_bytes())
+
     def progress_line(self, end_s: float) -> str:
+        self.drain_telemetry()
         ts = [m.get("t", 0.0) for m in self.latest.values() if isinstance(m.get("t"), (int, float))]
         gs = [m.get("gamma") for m in self.latest.values() if isinstance(m.get("gamma"), (int, float))]
         t = max(ts) if ts else 0.0
@@ -195,9 +200,11 @@ class Launcher:
             await self.wait_for_file_line(logs / "recorder.log", "recorder ready", recorder)
             peer_ports = {r: free_port() for r in sc.robot_ids} if peer else {}
             with zenoh.open(monitor_conf) as session:
+                # the progress line needs only the latest telemetry: a ring, drained at each refresh
+                self.telemetry_sub = session.declare_subscriber(f"pathsync/{sc.fleet}/*/telemetry",
+                                                                zenoh.handlers.RingChannel(4 * n + 16))
                 subs = [
-                    session.declare_subscriber(f"pathsync/{sc.fleet}/*/telemetry", lambda s: loop.call_soon_threadsafe(
-                        self.on_telemetry, robot_of_key(str(s.key_expr)), s.payload.to_bytes())),
+                    self.telemetry_sub,
                     session.liveliness().declare_subscriber(f"pathsync/{sc.fleet}/alive/*", lambda s: loop.call_soon_threadsafe(
                         self.on_alive, robot_of_key(str(s.key_expr)), s.kind == zenoh.SampleKind.PUT), history=True),
                 ]

@@ -1,9 +1,10 @@
 """The fleet recorder: every s message, telemetry sample, liveliness change and event, into recording.mcap.
 
 It subscribes to `pathsync/<fleet>/**` and to the fleet's liveliness tokens and
-writes JSON-schema channels (Foxglove opens them).  Zenoh callbacks only copy
-bytes and hand them to the event loop; the loop decodes and writes.  The open
-chunk is flushed to the file every FLUSH_S, so a SIGKILL loses at most that.
+writes JSON-schema channels (Foxglove opens them).  Samples wait in Zenoh's FIFO
+and the event loop drains them every DRAIN_S; liveliness changes come through a
+callback that hands them to the loop.  The open chunk is flushed to the file
+every FLUSH_S, so a SIGKILL loses at most that.
 """
 
 from __future__ import annotations
@@ -25,6 +26,8 @@ from agent.process import die_with_parent
 from agent.zconfig import zenoh_config
 
 FLUSH_S = 0.25
+DRAIN_S = 0.01
+QUEUE = 1 << 16  # samples Zenoh holds for the recorder between two drains
 _U32 = 2**32
 _U63 = 2**63 - 1
 MAX_RECORDED_BYTES = 64 * 1024
@@ -62,6 +65,14 @@ def _clean(obj: Any, depth: int = 0) -> Any:
     return None
 
 
+def _epoch_text(payload: bytes) -> str:
+    try:
+        epoch = msgpack.unpackb(payload[:64], raw=False).get("epoch")
+    except Exception:
+        return "undecodable"
+    return f"unix {epoch!r}"
+
+
 class Recorder:
     def __init__(self, fleet: str, fh) -> None:
         self.fleet = fleet
@@ -78,6 +89,7 @@ class Recorder:
         self.seq: Counter = Counter()
         self.counts: Counter = Counter()
         self.last_flush = time.monotonic()
+        self.epoch_payload = b""
 
     def channel(self, topic: str, kind: str) -> int:
         cid = self.channels.get(topic)
@@ -95,9 +107,6 @@ class Recorder:
         self.w.add_message(channel_id=cid, log_time=log_ns, data=data, publish_time=pub,
                            sequence=self.seq[cid] % _U32)
         self.counts[kind] += 1
-        now = time.monotonic()
-        if now - self.last_flush >= FLUSH_S:
-            self.flush()
 
     def flush(self) -> None:
         self.w.flush()
@@ -115,6 +124,12 @@ class Recorder:
             else:
                 self.write(key, "s", {"id": msg.robot, "seq": msg.seq, "s": msg.s, "t": msg.t}, log_ns,
                            int(max(0.0, min(msg.t, 9e9)) * 1e9))
+            return
+        if rest == ["epoch"]:
+            if payload != self.epoch_payload:  # announced again and again for late robots: record it once
+                self.epoch_payload = payload
+                self.write(self.prefix + "events", "events", {"t": 0.0, "kind": "epoch", "robot": "",
+                                                              "detail": _epoch_text(payload), "by": "launcher"}, log_ns)
             return
         kind = "telemetry" if len(rest) == 2 and rest[1] == "telemetry" else "events" if rest == ["events"] else None
         obj = None
@@ -154,27 +169,36 @@ def run_recorder(fleet: str, connect: list[str], out: str, *, mode: str = "clien
         with open(out, "wb") as fh:
             rec = Recorder(fleet, fh)
 
-            def on_sample(sample: zenoh.Sample) -> None:
-                loop.call_soon_threadsafe(rec.on_sample, str(sample.key_expr), sample.payload.to_bytes(),
-                                          time.time_ns())
-
             def on_alive(sample: zenoh.Sample) -> None:
-                loop.call_soon_threadsafe(rec.on_alive, str(sample.key_expr),
-                                          sample.kind == zenoh.SampleKind.PUT, time.time_ns())
+                try:
+                    loop.call_soon_threadsafe(rec.on_alive, str(sample.key_expr),
+                                              sample.kind == zenoh.SampleKind.PUT, time.time_ns())
+                except RuntimeError:  # the loop has closed
+                    pass
 
             conf = zenoh_config(mode, connect=connect, listen=listen or ())
             with zenoh.open(conf) as session:
-                subs = [session.declare_subscriber(f"pathsync/{fleet}/**", on_sample),
-                        session.liveliness().declare_subscriber(f"pathsync/{fleet}/alive/*", on_alive, history=True)]
+                # thousands of samples a second: queued by Zenoh, drained here in batches, no callback each
+                sub = session.declare_subscriber(f"pathsync/{fleet}/**", zenoh.handlers.FifoChannel(QUEUE))
+                live = session.liveliness().declare_subscriber(f"pathsync/{fleet}/alive/*", on_alive, history=True)
                 print("recorder ready", flush=True)
+
+                def drain() -> None:
+                    while (sample := sub.try_recv()) is not None:
+                        rec.on_sample(str(sample.key_expr), sample.payload.to_bytes(), time.time_ns())
+
                 while not stop.is_set():
                     try:
-                        await asyncio.wait_for(stop.wait(), FLUSH_S)
+                        await asyncio.wait_for(stop.wait(), DRAIN_S)
                     except asyncio.TimeoutError:
+                        pass
+                    drain()
+                    if time.monotonic() - rec.last_flush >= FLUSH_S:
                         rec.flush()
-                for sub in subs:
-                    sub.undeclare()
-            await asyncio.sleep(0)  # samples already handed over are written before the file closes
+                drain()
+                sub.undeclare()
+                live.undeclare()
+            await asyncio.sleep(0)  # liveliness changes already handed over are written before the file closes
             rec.finish()
             print(f"recorder wrote {sum(rec.counts.values())} messages: "
                   + ", ".join(f"{k}={v}" for k, v in sorted(rec.counts.items())), file=sys.stderr)
