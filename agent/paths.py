@@ -90,7 +90,7 @@ class SineCurvature:
         psiF(s) = heading + c0 s + (amplitude / omega) (1 - cos(omega s))
 
     starting at (x0, y0).  Each period turns the tangent by Theta = c0 * period;
-    with c0 = 2 pi / (lobes * period) the path closes after `lobes` periods into
+    with c0 = 2 pi / (lobes * period), lobes >= 2, the path closes after `lobes` periods into
     a smooth rounded polygon (a "rosette").  The point p(s) is the integral of
     exp(i psiF): it is tabulated once over one period (Gauss-Legendre, exact to
     round-off) and interpolated by cubic Hermite with the exact tangent, then

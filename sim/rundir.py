@@ -25,6 +25,7 @@ import tomli_w
 
 from sim.scenario import Scenario
 from sim.timeseries import Timeseries
+from topology.fields import InputError, Problem
 
 INCOMPLETE = "INCOMPLETE"
 EVENT_COLUMNS = ("t", "kind", "robot", "detail")
@@ -42,7 +43,12 @@ def versions() -> dict[str, str]:
 
 def begin(out: str | os.PathLike[str]) -> Path:
     d = Path(out)
-    d.mkdir(parents=True, exist_ok=True)
+    try:
+        d.mkdir(parents=True, exist_ok=True)
+    except (FileExistsError, NotADirectoryError):
+        raise InputError([Problem(os.fspath(d), "--out", "exists and is not a directory")]) from None
+    except OSError as exc:
+        raise InputError([Problem(os.fspath(d), "--out", f"cannot create the run directory: {exc.strerror}")]) from None
     (d / INCOMPLETE).write_text("this run directory is being written, or its writer was interrupted\n")
     return d
 

@@ -8,6 +8,7 @@ is the resolved scenario (defaults filled in, topology embedded), which
 
 from __future__ import annotations
 
+import difflib
 import math
 import os
 import re
@@ -21,12 +22,14 @@ from agent.closedloop import Coordination
 from agent.frenet import pose_from_frenet
 from agent.pathfollowing import Gains
 from agent.paths import Circle, Line, Path, PathSet, SineCurvature
-from topology.fields import Errors, InputError, Table, read_toml
+from topology.fields import Errors, InputError, Table, describe, key_text, read_toml, short_repr
 from topology.graph import Topology
 from topology.load import parse_topology
 
 FLEET_NAME = re.compile(r"[A-Za-z0-9_-]{1,64}")
 RANGE_TOL = 1e-9
+MAX_STEPS = 1e9  # duration_s / dt_s
+MAX_HINT_ROBOTS = 1000  # 'did you mean' among the topology's robots only for fleets up to this size
 
 
 @dataclass(frozen=True)
@@ -109,7 +112,20 @@ class Scenario:
         return np.stack([X, Y, psi, np.array([i.v_mps for i in ini]), np.array([i.r_radps for i in ini]), s0])
 
     def replace(self, **changes: Any) -> "Scenario":
+        """A copy with some fields changed (a command-line override, say).  The run settings
+        duration_s, dt_s, record_rate_hz and seed are checked as in a file: InputError if invalid."""
         from dataclasses import replace
+        errors = Errors(self.source or "<scenario>")
+        run = {k: changes[k] for k in ("seed", "duration_s", "dt_s", "record_rate_hz") if k in changes}
+        if run:
+            t = Table(run, "", errors)
+            seed = t.integer("seed", self.seed, minimum=0)
+            duration, dt, rate = (t.number(k, getattr(self, k), positive=True)
+                                  for k in ("duration_s", "dt_s", "record_rate_hz"))
+            _check_run(errors, duration, dt, rate)
+            errors.raise_if_any()
+            changes.update({k: v for k, v in (("seed", seed), ("duration_s", duration), ("dt_s", dt),
+                                              ("record_rate_hz", rate)) if k in run})
         return replace(self, **changes)
 
     def to_dict(self) -> dict[str, Any]:
@@ -153,7 +169,9 @@ PATH_KINDS = ("circle", "line", "sine_curvature")
 
 
 def _path(t: Table) -> Path | None:
-    n = len(t.errors.problems)
+    if not t.ok:
+        return None
+    n = t.errors.count
     kind = t.string("kind", choices=PATH_KINDS)
     path: Path | None = None
     if kind == "circle":
@@ -170,21 +188,29 @@ def _path(t: Table) -> Path | None:
         heading = t.number("heading_rad", 0.0)
         period = t.number("period_m", positive=True)
         amplitude = t.number("amplitude_per_m", 0.0)
-        if t.has("lobes") == t.has("c0_per_m"):
-            t.errors.add(t.field("c0_per_m"), "give exactly one of c0_per_m and lobes")
-            c0 = math.nan
+        c0 = math.nan
+        if t.has("lobes") and t.has("c0_per_m"):
+            t.used.update(("lobes", "c0_per_m"))
+            t.errors.add(t.where, "give either c0_per_m or lobes, not both")
+        elif not t.has("lobes") and not t.has("c0_per_m"):
+            t.used.update(("lobes", "c0_per_m"))
+            t.errors.add(t.field("c0_per_m"), "missing (give c0_per_m, or lobes to close the path)")
         elif t.has("lobes"):
-            lobes = t.integer("lobes", minimum=1)
-            c0 = 2.0 * math.pi / (lobes * period) if lobes >= 1 and period > 0 else math.nan
+            lobes = t.integer("lobes", minimum=2)  # one lobe would turn 2 pi per period and drift, not close
+            if lobes >= 2 and period > 0:
+                c0 = 2.0 * math.pi / (lobes * period)
         else:
             c0 = t.number("c0_per_m")
-        if len(t.errors.problems) == n:
-            path = SineCurvature(x0, y0, heading, c0, amplitude, period)
+        if t.errors.count == n:
+            with np.errstate(all="ignore"):
+                path = SineCurvature(x0, y0, heading, c0, amplitude, period)
+            if not np.all(np.isfinite(path.table)):
+                t.errors.add(t.where, "the path cannot be tabulated: c0_per_m, amplitude_per_m or period_m "
+                             "is too large")
     else:
-        for key in list(t.data):
-            t.used.add(key)
+        t.used.update(t.data)  # the kind is wrong: the other keys cannot be judged
     t.finish()
-    return path if len(t.errors.problems) == n else None
+    return path if t.errors.count == n else None
 
 
 FRENET_KEYS = ("x1", "y1", "psi1_rad")
@@ -197,11 +223,9 @@ def _initial(t: Table) -> Initial:
     has_pose = any(t.has(k) for k in POSE_KEYS)
     if has_frenet and has_pose:
         t.errors.add(t.where, "give either Frenet errors (x1, y1, psi1_rad) or a pose (x, y, psi_rad), not both")
+    t.used.update(POSE_KEYS + FRENET_KEYS)  # the keys of the frame not read are absent: all are known
     keys, frame = (POSE_KEYS, "pose") if has_pose and not has_frenet else (FRENET_KEYS, "frenet")
     a, b, c = (t.number(k, 0.0) for k in keys)
-    if has_frenet and has_pose:
-        for k in POSE_KEYS:
-            t.used.add(k)
     v = t.number("v_mps", 0.0)
     r = t.number("r_radps", 0.0)
     t.finish()
@@ -214,36 +238,61 @@ def _merge(defaults: dict[str, Any], own: dict[str, Any]) -> dict[str, Any]:
     return out
 
 
+def _names(ids: list[str], limit: int = 8) -> str:
+    shown = ", ".join(short_repr(r) for r in ids[:limit])
+    return shown + (f", ... ({len(ids)} in all)" if len(ids) > limit else "")
+
+
+def _check_run(errors: Errors, duration: float, dt: float, rate: float) -> None:
+    """The relations between duration_s, dt_s and record_rate_hz (each already valid or NaN)."""
+    if dt > 0 and rate > 0:
+        period = 1.0 / rate
+        k = period / dt
+        if not math.isfinite(k) or k < 1.0 - 1e-9 or abs(k - round(k)) > 1e-6 * max(1.0, k):
+            errors.add("record_rate_hz", f"the record period 1/record_rate_hz = {period:g} s must be a whole "
+                       f"multiple of dt_s = {dt:g} s")
+    if dt > 0 and duration > 0:
+        if duration < dt:
+            errors.add("duration_s", f"must be at least one step dt_s = {dt:g}, got {duration:g}")
+        elif not duration / dt <= MAX_STEPS:
+            errors.add("duration_s", f"duration_s / dt_s = {duration / dt:.3g} steps, more than the "
+                       f"{MAX_STEPS:.0e} allowed")
+
+
 def parse_scenario(data: Any, name: str, base_dir: FsPath, errors: Errors, *, default_name: str = "scenario") -> Scenario | None:
+    n0 = errors.count
     top = Table(data, "", errors)
-    n0 = len(errors.problems)
+    if not top.ok:
+        return None
     sc_name = top.string("name", default_name)
-    fleet = top.string("fleet", sc_name if FLEET_NAME.fullmatch(str(sc_name)) else "fleet")
-    if isinstance(fleet, str) and not FLEET_NAME.fullmatch(fleet):
-        errors.add("fleet", f"fleet name {fleet!r} must be 1-64 letters, digits, '_' or '-' (it is a Zenoh key segment)")
+    fleet = top.string("fleet", sc_name if FLEET_NAME.fullmatch(sc_name) else "fleet")
+    if top.has("fleet") and isinstance(top.data["fleet"], str) and not FLEET_NAME.fullmatch(fleet):
+        errors.add("fleet", f"fleet name {short_repr(fleet)} must be 1-64 letters, digits, '_' or '-' "
+                   "(it is a Zenoh key segment)")
     seed = top.integer("seed", 0, minimum=0)
     duration = top.number("duration_s", positive=True)
     dt = top.number("dt_s", positive=True)
     rate = top.number("record_rate_hz", 10.0, positive=True)
     allow_disc = top.boolean("allow_disconnected", False)
+    _check_run(errors, duration, dt, rate)
 
     # topology: a table embedded here, or a file named relative to this scenario
     topology: Topology | None = None
     traw = top.raw("topology")
     if isinstance(traw, str):
         tpath = base_dir / traw
+        terrs = Errors(os.fspath(tpath))
         try:
-            terrs = Errors(os.fspath(tpath))
             topology = parse_topology(Table(read_toml(tpath), "", terrs), allow_disconnected=allow_disc)
             terrs.raise_if_any()
         except InputError as exc:
-            errors.problems.extend(exc.problems)
-            errors.add("topology", f"topology file {traw!r} is not valid")
+            errors.extend(exc.problems)
+            errors.add("topology", f"topology file {short_repr(traw, 200)} is not valid")
             topology = None
     elif isinstance(traw, dict):
         topology = parse_topology(Table(traw, "topology", errors), allow_disconnected=allow_disc)
     elif "topology" in top.data:
-        errors.add("topology", "expected a topology table or the name of a topology file")
+        errors.add("topology", f"expected a topology table or the name of a topology file, got {describe(traw)}")
 
     sp = top.table("speed")
     vmin = sp.number("vmin_mps", positive=True)
@@ -251,66 +300,77 @@ def parse_scenario(data: Any, name: str, base_dir: FsPath, errors: Errors, *, de
     va = sp.number("va_hat", positive=True)
     vb = sp.number("vb_hat", positive=True)
     sp.finish()
-    if all(isinstance(x, float) and math.isfinite(x) for x in (vmin, vmax, va, vb)):
+    speed_ok = all(math.isfinite(x) for x in (vmin, vmax, va, vb))
+    if speed_ok:
         sp.check("vmax_mps", vmax > vmin, f"must exceed vmin_mps = {vmin:g}, got {vmax:g}")
         sp.check("vb_hat", vb < va, f"must be below va_hat = {va:g} (the paper requires va > vb > 0), got {vb:g}")
+        speed_ok = vmax > vmin and vb < va
 
     g = top.table("gains")
     gains = Gains(*(g.number(k, positive=True) for k in ("k0", "epsilon", "k1", "k2", "k3", "k4")))
     g.finish()
 
-    if isinstance(dt, float) and isinstance(rate, float) and dt > 0 and rate > 0:
-        k = 1.0 / (rate * dt)
-        if k < 1.0 - 1e-9 or abs(k - round(k)) > 1e-6 * max(1.0, k):
-            errors.add("record_rate_hz", f"the record period 1/record_rate_hz = {1.0 / rate:g} s must be a whole "
-                       f"multiple of dt_s = {dt:g} s")
-    if isinstance(dt, float) and isinstance(duration, float) and 0 < duration < dt:
-        errors.add("duration_s", f"must be at least one step dt_s = {dt:g}, got {duration:g}")
-
     defaults_raw = top.raw("robot_defaults", {})
     if not isinstance(defaults_raw, dict):
-        errors.add("robot_defaults", "expected a table")
+        errors.add("robot_defaults", f"expected a table, got {describe(defaults_raw)}")
         defaults_raw = {}
-    rtab = top.table("robots", required="path" not in defaults_raw)
+    default_path = "path" in defaults_raw
+    origins = {k: f"robot_defaults.{key_text(k)}" for k in defaults_raw}
+    if not top.has("robots") and not default_path:
+        errors.add("robots", "missing (give a [robots.<id>] table for each robot of the topology, "
+                   "or a robot_defaults.path for all)")
+    rtab = top.table("robots", required=False)
     robots: list[RobotSpec] = []
     if rtab.ok:
-        for rid in list(rtab.data):
-            rtab.used.add(rid)
-            if topology is not None and rid not in topology.index:
-                errors.add(f"robots.{rid}", "not in the topology")
+        rtab.used.update(rtab.data)
         if topology is not None:
-            for rid in topology.robots:
-                own = rtab.data.get(rid, {})
-                if rid not in rtab.data and "path" not in defaults_raw:
-                    errors.add("robots", f"no entry for topology robot {rid!r}")
-                    continue
-                if not isinstance(own, dict):
-                    errors.add(f"robots.{rid}", "expected a table")
-                    continue
-                spec = _robot(Table(_merge(defaults_raw, own), f"robots.{rid}", errors), rid, speed=(vmin, vmax, va, vb))
-                if spec is not None:
-                    robots.append(spec)
+            for rid in rtab.data:
+                if rid not in topology.index:
+                    hint = ""
+                    if not errors.full and len(topology.robots) <= MAX_HINT_ROBOTS:
+                        close = difflib.get_close_matches(rid, topology.robots, n=1, cutoff=0.6)
+                        hint = f" (did you mean {close[0]!r}?)" if close else ""
+                    errors.add(rtab.field(rid), f"not in the topology{hint}")
+            ids = list(topology.robots) if top.has("robots") or default_path else []
+            if top.has("robots") and not default_path:
+                missing = [rid for rid in ids if rid not in rtab.data]
+                if missing:
+                    errors.add("robots", f"no entry for topology robot{'s' if len(missing) > 1 else ''} "
+                               f"{_names(missing)} (or give robot_defaults.path)")
+                ids = [rid for rid in ids if rid in rtab.data]
+        else:  # the topology is unusable: still check the entries given
+            ids = list(rtab.data)
+        speed = (vmin, vmax, va, vb) if speed_ok else None
+        for rid in ids:
+            own = rtab.data.get(rid, {})
+            if not isinstance(own, dict):
+                errors.add(rtab.field(rid), f"expected a table, got {describe(own)}")
+                continue
+            merged_origins = {k: v for k, v in origins.items() if k not in own}
+            spec = _robot(Table(_merge(defaults_raw, own), rtab.field(rid), errors, merged_origins), rid, speed)
+            if spec is not None:
+                robots.append(spec)
     top.finish()
-    if len(errors.problems) > n0 or topology is None:
+    if errors.count > n0 or topology is None:
         return None
     return Scenario(sc_name, fleet, seed, duration, dt, rate, allow_disc, topology,
                     SpeedProfile(vmin, vmax, va, vb), gains, tuple(robots), source=name)
 
 
-def _robot(t: Table, rid: str, speed: tuple[float, float, float, float]) -> RobotSpec | None:
-    n = len(t.errors.problems)
+def _robot(t: Table, rid: str, speed: tuple[float, float, float, float] | None) -> RobotSpec | None:
+    n = t.errors.count
     lam = t.number("lambda", 1.0, positive=True)
     phi = t.number("phi", 0.0)
     path = _path(t.table("path"))
     initial = _initial(t.table("initial", required=False))
     t.finish()
-    vmin, vmax, va, vb = speed
-    if len(t.errors.problems) == n and all(math.isfinite(x) for x in speed):
+    if t.errors.count == n and speed is not None:
+        vmin, vmax, va, vb = speed
         lo, hi = lam * (va - vb), lam * (va + vb)
         if lo < vmin - RANGE_TOL or hi > vmax + RANGE_TOL:
-            t.errors.add(t.field("lambda"), f"vd range lambda*(va_hat -/+ vb_hat) = [{lo:g}, {hi:g}] leaves "
-                         f"[vmin_mps, vmax_mps] = [{vmin:g}, {vmax:g}]")
-    if len(t.errors.problems) > n or path is None:
+            t.errors.add(t.field("lambda"), f"vd range lambda*(va_hat -/+ vb_hat) = {lam:g}*({va:g} -/+ {vb:g}) = "
+                         f"[{lo:g}, {hi:g}] leaves [vmin_mps, vmax_mps] = [{vmin:g}, {vmax:g}]")
+    if t.errors.count > n or path is None:
         return None
     return RobotSpec(rid, path, lam, phi, initial)
 
@@ -334,6 +394,11 @@ def load_scenario_dict(data: dict[str, Any], name: str = "<scenario>") -> Scenar
     return sc
 
 
+SCENARIO_KEYS = ("name", "fleet", "seed", "duration_s", "dt_s", "record_rate_hz", "allow_disconnected", "topology",
+                 "speed", "gains", "robot_defaults")
+
+
 def is_scenario_data(data: dict[str, Any]) -> bool:
-    """A scenario has gains and a topology; a topology file has robots and edges at the top."""
-    return any(k in data for k in ("gains", "topology", "speed", "dt_s", "duration_s"))
+    """A scenario has a topology, speed, gains, run settings and a robots table; a topology file has
+    only robots (an array), edges and generate at the top."""
+    return any(k in data for k in SCENARIO_KEYS) or isinstance(data.get("robots"), dict)

@@ -78,15 +78,15 @@ def _start_and_wait_running(procs, out: Path, duration: str = "600"):
     deadline = time.monotonic() + 60
     while time.monotonic() < deadline:
         kids = children_of(p.pid)
-        logs = list((out / "logs").glob("r*.log")) if (out / "logs").exists() else []
-        if len(kids) >= 6 and len(logs) == 4:
+        logs = {f.name for f in (out / "logs").glob("*.log")} if (out / "logs").exists() else set()
+        if len(kids) >= 6 and logs >= {"r1.log", "r2.log", "r3.log", "r4.log"}:
             time.sleep(3.0)  # agents are in their control loops
             return p, children_of(p.pid)
         time.sleep(0.2)
     raise AssertionError("the fleet did not come up")
 
 
-@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
 def test_interrupt_stops_every_process_and_writes_the_run(procs, tmp_path, sig):
     out = tmp_path / "run"
     p, kids = _start_and_wait_running(procs, out)

@@ -235,23 +235,18 @@ def test_mixed_pathset_finite_differences(h):
     assert f.cc[MIXED_ORDER.index("line")] == 0.0
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "BUG: the SineCurvature docstring and the scenario key `lobes` (validated with minimum = 1) promise a path "
-    "that closes after `lobes` periods, but with lobes = 1 (Theta = c0 * period = 2 pi) nothing makes the "
-    "per-period displacement Z_P = int_0^P exp(i psiF) du vanish (it is ~ J_1(amplitude / omega) * period, "
-    "non-zero in general): the path drifts by Z_P each period instead of closing.  Closure by rotation symmetry "
-    "needs lobes >= 2."))
-def test_sine_single_lobe_closes():
+def test_sine_single_lobe_is_rejected():
+    """One lobe turns the tangent 2 pi per period but nothing closes the path (it drifts by
+    int_0^P exp(i psiF) each period): closure by rotation symmetry needs lobes >= 2."""
     from sim.scenario import load_scenario_dict
-    sc = load_scenario_dict({
+    from topology.fields import InputError
+    data = {
         "duration_s": 1.0, "dt_s": 0.01,
         "topology": {"robots": ["a"], "edges": []},
         "speed": {"vmin_mps": 0.1, "vmax_mps": 6.0, "va_hat": 1.0, "vb_hat": 0.5},
         "gains": {"k0": 1.0, "epsilon": 2.0, "k1": 3.0, "k2": 3.0, "k3": 3.0, "k4": 2.0},
         "robots": {"a": {"path": {"kind": "sine_curvature", "start": [0.0, 0.0], "period_m": 9.0,
                                   "amplitude_per_m": 0.3, "lobes": 1}}},
-    })
-    path = sc.robots[0].path
-    f = PathSet([path]).frame(np.array([0.0, path.period]))
-    assert f.psiF[1] - f.psiF[0] == pytest.approx(TWO_PI, abs=1e-12)  # this part holds
-    assert math.hypot(f.px[1] - f.px[0], f.py[1] - f.py[0]) < 1e-9  # this does not: the gap is ~1.9 m
+    }
+    with pytest.raises(InputError, match=r"^<scenario>: robots\.a\.path\.lobes: must be at least 2, got 1$"):
+        load_scenario_dict(data)

@@ -13,11 +13,15 @@ from __future__ import annotations
 import os
 import re
 
-from topology.fields import Errors, InputError, Table, read_toml
+from topology.fields import Errors, InputError, Table, describe, read_toml, short_repr
 from topology.graph import Topology
 
 ROBOT_ID = re.compile(r"[A-Za-z0-9_-]{1,64}")
+PREFIX = re.compile(r"[A-Za-z0-9_-]{0,50}")
 GENERATORS = ("ring", "path", "star", "complete")
+MAX_GENERATED = 1_000_000
+MAX_COMPLETE = 1000  # a complete graph has n (n - 1) / 2 edges
+SCENARIO_ONLY = {"allow_disconnected": "allow_disconnected belongs in the scenario file, not the topology"}
 
 
 def generate(kind: str, n: int, prefix: str = "r") -> Topology:
@@ -35,61 +39,79 @@ def generate(kind: str, n: int, prefix: str = "r") -> Topology:
     return Topology(robots, tuple((robots[i], robots[j]) for i, j in pairs))
 
 
+def _components_text(comps: list[list[str]]) -> str:
+    shown = " and ".join("{" + ", ".join(c[:6]) + (", ..." if len(c) > 6 else "") + "}" for c in comps[:4])
+    more = f" and {len(comps) - 4} more" if len(comps) > 4 else ""
+    return shown + more
+
+
 def parse_topology(t: Table, *, allow_disconnected: bool = False) -> Topology | None:
     """Read a topology table; problems go to t.errors.  None if it could not be built."""
     errors = t.errors
-    before = len(errors.problems)
+    before = errors.count
+    if not t.ok:
+        return None
     if t.has("generate"):
+        if t.has("robots") or t.has("edges"):
+            given = " and ".join(k for k in ("robots", "edges") if t.has(k))
+            errors.add(t.field("generate"), f"give either generate or robots and edges, not both (got {given} too)")
+            t.used.update(("robots", "edges"))
         g = t.table("generate")
-        kind = g.string("kind", choices=GENERATORS)
-        n = g.integer("n", minimum=1)
-        prefix = g.string("prefix", "r")
-        g.finish()
-        if prefix and not re.fullmatch(r"[A-Za-z0-9_-]{0,50}", prefix):
-            errors.add(g.field("prefix"), f"prefix {prefix!r} must be letters, digits, '_' or '-'")
-        if isinstance(n, int) and n > 1_000_000:
-            errors.add(g.field("n"), f"must be at most 1000000, got {n}")
-        t.finish()
-        if len(errors.problems) > before:
+        if g.ok:
+            kind = g.string("kind", choices=GENERATORS)
+            n = g.integer("n", minimum=1)
+            prefix = g.string("prefix", "r")
+            g.finish()
+            if not PREFIX.fullmatch(prefix):
+                errors.add(g.field("prefix"), f"must be at most 50 letters, digits, '_' or '-', got {short_repr(prefix)}")
+            if n > MAX_GENERATED:
+                errors.add(g.field("n"), f"must be at most {MAX_GENERATED}, got {n}")
+            elif kind == "complete" and n > MAX_COMPLETE:
+                errors.add(g.field("n"), f"must be at most {MAX_COMPLETE} for a complete graph, got {n}")
+        t.finish(SCENARIO_ONLY)
+        if errors.count > before:
             return None
         top = generate(kind, n, prefix)
     else:
-        robots = _robots(t)
-        edges = _edges(t, robots)
-        t.finish()
-        if len(errors.problems) > before:
+        robots, listed, invalid = _robots(t)
+        edges = _edges(t, robots, listed, invalid)
+        t.finish(SCENARIO_ONLY)
+        if errors.count > before:
             return None
         top = Topology(tuple(robots), tuple(edges))
     if not allow_disconnected and not top.connected:
         comps = top.components
-        shown = " and ".join("{" + ", ".join(c[:6]) + (", ..." if len(c) > 6 else "") + "}" for c in comps[:4])
-        more = f" and {len(comps) - 4} more" if len(comps) > 4 else ""
-        errors.add(t.field("edges"), f"graph is disconnected into {len(comps)} components: {shown}{more}"
+        errors.add(t.field("edges"), f"graph is disconnected into {len(comps)} components: {_components_text(comps)}"
                    " (set allow_disconnected = true in the scenario to allow it)")
         return None
     return top
 
 
-def _robots(t: Table) -> list[str]:
+def _robots(t: Table) -> tuple[list[str], bool, set[str]]:
+    """The valid robot ids; whether `robots` was a usable list; the ill-formed ids (already reported)."""
+    listed = t.has("robots") and isinstance(t.data["robots"], list)
     raw = t.array("robots")
     robots: list[str] = []
-    seen: set[str] = set()
+    invalid: set[str] = set()
+    seen: dict[str, int] = {}
     for i, r in enumerate(raw):
         field = f"{t.field('robots')}[{i}]"
-        if not isinstance(r, str) or not ROBOT_ID.fullmatch(r):
-            shown = repr(r) if isinstance(r, str) else f"a {type(r).__name__}"
-            t.errors.add(field, f"robot id {shown} must be 1-64 letters, digits, '_' or '-'")
+        if not isinstance(r, str):
+            t.errors.add(field, f"robot id must be a string, got {describe(r)}")
+        elif not ROBOT_ID.fullmatch(r):
+            t.errors.add(field, f"robot id {short_repr(r)} must be 1-64 letters, digits, '_' or '-'")
+            invalid.add(r)
         elif r in seen:
-            t.errors.add(field, f"duplicate robot {r!r}")
+            t.errors.add(field, f"duplicate robot {r!r} (same as {t.field('robots')}[{seen[r]}])")
         else:
-            seen.add(r)
+            seen[r] = i
             robots.append(r)
-    if t.has("robots") and isinstance(raw, list) and not raw:
+    if listed and not raw:
         t.errors.add(t.field("robots"), "must list at least one robot")
-    return robots
+    return robots, listed, invalid
 
 
-def _edges(t: Table, robots: list[str]) -> list[tuple[str, str]]:
+def _edges(t: Table, robots: list[str], listed: bool, invalid: set[str]) -> list[tuple[str, str]]:
     raw = t.array("edges", [])
     known = set(robots)
     first: dict[frozenset[str], int] = {}
@@ -97,19 +119,23 @@ def _edges(t: Table, robots: list[str]) -> list[tuple[str, str]]:
     for i, e in enumerate(raw):
         field = f"{t.field('edges')}[{i}]"
         if not (isinstance(e, list) and len(e) == 2 and all(isinstance(x, str) for x in e)):
-            t.errors.add(field, "expected a pair of robot ids, like [\"r1\", \"r2\"]")
+            t.errors.add(field, f"expected a pair of robot ids, like [\"r1\", \"r2\"], got {describe(e)}")
             continue
         a, b = e
-        unknown = [x for x in (a, b) if x not in known]
+        unknown = list(dict.fromkeys(x for x in (a, b) if x not in known))
         if unknown:
-            t.errors.add(field, f"unknown robot {unknown[0]!r}")
+            # an id already reported as ill-formed, or robots itself unusable: nothing more to say
+            if listed and not any(x in invalid for x in unknown):
+                names = " and ".join(short_repr(x) for x in unknown)
+                t.errors.add(field, f"unknown robot{'s' if len(unknown) > 1 else ''} {names} (not in "
+                             f"{t.field('robots')})")
             continue
         if a == b:
             t.errors.add(field, f"self-loop on {a!r}")
             continue
         key = frozenset((a, b))
         if key in first:
-            t.errors.add(field, f"duplicate edge {a}-{b} (same as edges[{first[key]}])")
+            t.errors.add(field, f"duplicate edge {a}-{b} (same as {t.field('edges')}[{first[key]}])")
             continue
         first[key] = i
         edges.append((a, b))
