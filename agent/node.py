@@ -124,16 +124,18 @@ class RobotNode:
         total = math.fsum(nb.gamma() for nb in held)
         if self.opts.compensate_delay:
             va = self.sc.speed.va_hat
-            total += math.fsum(va * max(0.0, t - nb.last.t) for nb in held)  # type: ignore[union-attr]
+            # forward from old samples, back from samples a robot ahead of this one's clock sent
+            total += math.fsum(va * (t - nb.last.t) for nb in held)  # type: ignore[union-attr]
         return len(held), total
 
     def step(self, n: int) -> Evaluation:
-        """Control tick n: publish s(t), then integrate [t, t + dt] with t = n dt."""
+        """Control tick n: integrate [t, t + dt] with t = n dt, then publish s(t + dt).
+
+        Publishing the state just reached (not the one the step started from) makes it
+        reach the neighbours in time for their next tick: the value they hold is then
+        younger by one step, and the bias its age puts on (13) smaller."""
         dt = self.sc.dt_s
         t = n * dt
-        if n % self.opts.publish_every == 0:
-            self.publish_s(SMessage(self.id, n, float(self.state[S]), t).encode())
-            self.count.published += 1
         degree, nsum = self.neighbour_information(t)
         self.degree = degree
         deg_f = float(degree)
@@ -150,6 +152,9 @@ class RobotNode:
             self.publish_telemetry(self.telemetry(t, n, ev))
         self.state = y_next
         self.last_eval = ev
+        if (n + 1) % self.opts.publish_every == 0:
+            self.publish_s(SMessage(self.id, n + 1, float(y_next[S]), (n + 1) * dt).encode())
+            self.count.published += 1
         return ev
 
     def telemetry(self, t: float, n: int, ev: Evaluation) -> bytes:

@@ -51,7 +51,7 @@ class AgentOptions:
     time_scale: float = 1.0
     epoch_unix: float | None = None  # None: wait for a launcher to announce it
     duration_s: float | None = None
-    publish_rate_hz: float | None = None  # s messages per simulated second; None: every control step
+    publish_rate_hz: float = 50.0  # s messages per simulated second (at most one per control step)
     wait_neighbours_s: float = 30.0  # wall seconds to wait for the neighbours before starting
     compensate_delay: bool = False
 
@@ -70,7 +70,7 @@ class AgentProcess:
         self.alive: set[str] = set()
         self.neighbours_ready = asyncio.Event()
         self.stop = asyncio.Event()
-        rate = opts.publish_rate_hz or 1.0 / sc.dt_s
+        rate = opts.publish_rate_hz
         every = max(1, round(1.0 / (rate * sc.dt_s)))
         self.node = RobotNode(sc, opts.robot, self._publish_s, self._publish_telemetry,
                               NodeOptions(publish_every=every, telemetry_every=sc.record_every,

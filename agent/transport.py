@@ -61,10 +61,11 @@ class ZenohTransport:
         self._neighbours = frozenset(neighbours)
         self.subscribed = tuple(s_key(fleet, j) for j in sorted(neighbours))
         self._pub_s = session.declare_publisher(s_key(fleet, robot))
-        # telemetry and events block rather than drop under congestion: recordings must hold every sample
-        block = zenoh.CongestionControl.BLOCK
-        self._pub_tel = session.declare_publisher(telemetry_key(fleet, robot), congestion_control=block)
-        self._pub_ev = session.declare_publisher(events_key(fleet), congestion_control=block)
+        # Zenoh's default congestion control (drop) for everything: a BLOCKing telemetry put stalled
+        # the control loop whenever the router or the recorder fell behind, and the stall became
+        # a coordination error at the neighbours.  Recordings count what they miss instead.
+        self._pub_tel = session.declare_publisher(telemetry_key(fleet, robot))
+        self._pub_ev = session.declare_publisher(events_key(fleet))
         # exactly the neighbours' s keys: no wildcard, so nothing else can reach the controller
         self._subs = [(robot_of_key(key), session.declare_subscriber(key, zenoh.handlers.RingChannel(RING_CAPACITY)))
                       for key in self.subscribed]

@@ -189,7 +189,7 @@ def build_parser() -> argparse.ArgumentParser:
                    "launcher to announce it (default: now)", default="now")
     a.add_argument("--duration", type=_positive, help="simulated seconds (default: the scenario's)")
     a.add_argument("--publish-rate", type=_positive, metavar="HZ", help="s messages per simulated second "
-                   "(default: one per control step)")
+                   "(default 50, at most one per control step)")
     a.add_argument("--compensate-delay", action="store_true",
                    help="predict each neighbour's s forward from its timestamp at the nominal rate")
     a.set_defaults(func=cmd_agent)
@@ -219,7 +219,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="start this robot's process that many simulated seconds after the others")
     u.add_argument("--no-compare", action="store_true", help="skip the comparison with `pathsync sim`")
     u.add_argument("--publish-rate", type=_positive, metavar="HZ",
-                   help="s messages per simulated second (default: one per control step)")
+                   help="s messages per simulated second (default 50, at most one per control step)")
     u.add_argument("--compensate-delay", action="store_true",
                    help="agents predict each neighbour's s forward from its timestamp")
     u.set_defaults(func=cmd_up)

@@ -56,7 +56,7 @@ class FleetOptions:
     progress: bool = True
     compare_sim: bool = True
     start_timeout_s: float = 60.0
-    publish_rate_hz: float | None = None  # None: every control step
+    publish_rate_hz: float | None = None  # None: the agents' default
     compensate_delay: bool = False
 
 

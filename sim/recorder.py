@@ -12,6 +12,7 @@ from __future__ import annotations
 import asyncio
 import json
 import math
+import os
 import signal
 import sys
 import time
@@ -26,6 +27,7 @@ from agent.process import die_with_parent
 from agent.zconfig import zenoh_config
 
 FLUSH_S = 0.25
+RECORDER_NICE = 5
 DRAIN_S = 0.01
 QUEUE = 1 << 16  # samples Zenoh holds for the recorder between two drains
 _U32 = 2**32
@@ -160,6 +162,10 @@ def run_recorder(fleet: str, connect: list[str], out: str, *, mode: str = "clien
     import zenoh
 
     die_with_parent()
+    try:
+        os.nice(RECORDER_NICE)  # under CPU contention the control loops go first, the recording waits
+    except OSError:
+        pass
 
     async def main() -> int:
         loop = asyncio.get_running_loop()
