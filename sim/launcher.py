@@ -355,9 +355,15 @@ def fleet_metrics(sc: Scenario, rec, ts) -> dict[str, Any]:
         return {"kind": "fleet", "robots": per_robot, "error": "no telemetry was recorded"}
     m = compute_metrics(ts, vmin=sc.speed.vmin_mps, vmax=sc.speed.vmax_mps, nominal_speed=nominal_speeds(sc),
                         vd_out_of_range=vd_count)
+    # telemetry lost on the way (dropped under congestion): holes between a robot's first and last sample
+    missing = {}
+    for i, r in enumerate(ts.robots):
+        have = ~np.isnan(ts["v"][:, i])
+        idx = np.nonzero(have)[0]
+        missing[r] = int(idx[-1] - idx[0] + 1 - idx.size) if idx.size else 0
     ticks = sum(int(p["ticks"] or 0) for p in per_robot.values())
     misses = sum(int(p["deadline_misses"] or 0) for p in per_robot.values())
     m.update(kind="fleet", robots=per_robot, s_messages_recorded=dict(rec.s_messages),
              deadline_miss_fraction=misses / ticks if ticks else None,
-             dropped_on_wire=dict(rec.dropped))
+             dropped_on_wire=dict(rec.dropped), telemetry_samples_missing=missing)
     return m
