@@ -6,6 +6,12 @@ robot process over Zenoh, or a simulated network in virtual time) calls
 and gives it two functions to publish with.  Every received message is checked
 (`agent.messages.decode_s`, then sequence and physics checks here) before its
 value can reach the coordination law; drops are counted by reason.
+
+Failure handling (off by default, the paper's law): with
+`NodeOptions.detect_failures`, a neighbour whose last accepted message is older
+than `stale_timeout_s`, or that liveliness reports gone, leaves this robot's
+Laplacian row (its degree and neighbour sum) until a fresh message arrives;
+each drop and re-admission is reported through `on_event`.
 """
 
 from __future__ import annotations
@@ -35,6 +41,9 @@ class NodeOptions:
     publish_every: int = 1  # control ticks per s message
     telemetry_every: int = 10  # control ticks per telemetry sample
     compensate_delay: bool = False  # predict each s_j forward from its timestamp at the nominal rate
+    # failure handling: off keeps every neighbour's last value forever (the paper's law, no detection)
+    detect_failures: bool = False
+    stale_timeout_s: float = 0.5  # a neighbour silent longer than this leaves the Laplacian row
 
 
 @dataclass
@@ -46,6 +55,10 @@ class Neighbour:
     last: SMessage | None = None
     last_rx_s: float = 0.0  # receiver's time of the last accepted message
     received: int = 0
+    # failure handling (NodeOptions.detect_failures)
+    alive: bool = True  # as liveliness last reported
+    lost_at_s: float | None = None  # when liveliness last reported it gone
+    in_row: bool | None = None  # None until first held; then whether it is in the Laplacian row
 
     def gamma(self) -> float:
         assert self.last is not None
@@ -64,7 +77,8 @@ class Counters:
 
 class RobotNode:
     def __init__(self, sc: Scenario, robot_id: str, publish_s: Callable[[bytes], None],
-                 publish_telemetry: Callable[[bytes], None], options: NodeOptions | None = None) -> None:
+                 publish_telemetry: Callable[[bytes], None], options: NodeOptions | None = None,
+                 on_event: Callable[[float, str, str, str], None] | None = None) -> None:
         self.sc = sc
         self.id = robot_id
         self.opts = options or NodeOptions(telemetry_every=sc.record_every)
@@ -83,6 +97,7 @@ class RobotNode:
         self.s_rate_bound = S_RATE_FACTOR * sc.speed.vmax_mps
         self.last_eval: Evaluation | None = None
         self.degree = 0
+        self.on_event = on_event  # (t, kind, this robot, detail): neighbour dropped / re-admitted
 
     # -- receive path --------------------------------------------------------------------------
     def receive(self, sender: str, payload: bytes, now_s: float) -> Drop | None:
@@ -114,13 +129,49 @@ class RobotNode:
         """Count a message dropped before it reached `receive` (e.g. oversized, seen in a callback)."""
         self.count.drops[reason.value] += 1
 
+    # -- failure handling (NodeOptions.detect_failures) -------------------------------------------
+    def set_alive(self, robot: str, alive: bool, now_s: float) -> None:
+        """Liveliness of a neighbour changed.  A neighbour reported gone stays out of the row until
+        it is alive again and a message newer than its loss has arrived."""
+        nb = self.neighbours.get(robot)
+        if nb is None:
+            return
+        nb.alive = alive
+        if not alive:
+            nb.lost_at_s = now_s
+
+    def _why_out(self, nb: Neighbour, t: float) -> str:
+        """'' if nb belongs in the Laplacian row at t, else why not."""
+        if not nb.alive:
+            return "not alive"
+        if nb.lost_at_s is not None and nb.last_rx_s <= nb.lost_at_s:
+            return "nothing since it was lost"
+        silent = t - nb.last_rx_s
+        if silent > self.opts.stale_timeout_s:
+            return f"silent {silent:.3f} s"
+        return ""
+
+    def _in_row(self, nb: Neighbour, t: float) -> bool:
+        if not self.opts.detect_failures:
+            return True
+        why = self._why_out(nb, t)
+        now_in = not why
+        if nb.in_row is not None and nb.in_row != now_in and self.on_event is not None:
+            if now_in:
+                self.on_event(t, "neighbour_readmitted", self.id, nb.robot)
+            else:
+                self.on_event(t, "neighbour_dropped", self.id, f"{nb.robot}: {why}")
+        nb.in_row = now_in
+        return now_in
+
     # -- control -------------------------------------------------------------------------------
     def neighbour_information(self, t: float) -> tuple[int, float]:
-        """(degree, sum of gamma_j) over the neighbours this robot currently holds values for.
+        """(degree, sum of gamma_j) over the neighbours this robot currently holds values for
+        (with failure detection: only those alive and heard from within the staleness timeout).
 
         With delay compensation, each gamma_j is predicted forward from its sender's timestamp
         to t at the nominal rate va_hat (the rate of every gamma on the synchronised manifold)."""
-        held = [nb for nb in self.neighbours.values() if nb.last is not None]
+        held = [nb for nb in self.neighbours.values() if nb.last is not None and self._in_row(nb, t)]
         total = math.fsum(nb.gamma() for nb in held)
         if self.opts.compensate_delay:
             va = self.sc.speed.va_hat
