@@ -23,6 +23,8 @@ Every sub-table is optional; each fault kind is an array of tables.
     detect_failures = true          # staleness timeout and liveliness decide who is alive
     stale_timeout_s = 0.5           # a neighbour silent this long leaves the Laplacian row
     compensate_delay = false        # predict s_j forward from its timestamp
+    liveliness = true               # crashes and restarts are announced at once (Zenoh liveliness);
+                                    # false: only the staleness timeout finds a dead neighbour
 
     [[faults.delay]]                # netem's delay TIME JITTER distribution ...
     start_s = 0.0                   # window [start_s, end_s); defaults 0 and forever
@@ -352,6 +354,7 @@ class AgentSettings:
     detect_failures: bool = True
     stale_timeout_s: float = 0.5
     compensate_delay: bool = False
+    liveliness: bool = True  # the transport announces a neighbour's crash and restart at once
 
 
 # -- one message's fate on one link ------------------------------------------------------------
@@ -392,6 +395,7 @@ class FaultSchedule:
     restarts: tuple[Restart, ...] = ()
     pauses: tuple[Pause, ...] = ()
     agent: AgentSettings = field(default_factory=AgentSettings)
+    raw: Any = field(default=None, compare=False, repr=False)  # the [faults] table it was read from
 
     # named predicates, each about one directed link at time t
     def is_cut(self, link: Link, t: float) -> bool:
@@ -571,7 +575,7 @@ def parse_faults(table: Table, robots: Sequence[str]) -> FaultSchedule | None:
 
     a = table.table("agent", required=False)
     agent = AgentSettings(a.boolean("detect_failures", True), a.number("stale_timeout_s", 0.5, positive=True),
-                          a.boolean("compensate_delay", False))
+                          a.boolean("compensate_delay", False), a.boolean("liveliness", True))
     a.finish()
 
     delays = []
@@ -708,7 +712,7 @@ def parse_faults(table: Table, robots: Sequence[str]) -> FaultSchedule | None:
     if len(errors.problems) > n0:
         return None
     sched = FaultSchedule(tuple(delays), tuple(losses), tuple(bursts), tuple(dups), tuple(reorders), tuple(cuts),
-                          tuple(switching), tuple(crashes), tuple(restarts), tuple(pauses), agent)
+                          tuple(switching), tuple(crashes), tuple(restarts), tuple(pauses), agent, table.data)
     _check_lives(sched, errors, table.where)
     return None if len(errors.problems) > n0 else sched
 

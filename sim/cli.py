@@ -232,6 +232,9 @@ def build_parser() -> argparse.ArgumentParser:
     r = sub.add_parser("report", help="draw the figures of a run directory")
     r.add_argument("run_dir")
     r.set_defaults(func=cmd_report)
+
+    from sim.netsim import add_subcommand as add_netsim  # the networked simulator with faults
+    add_netsim(sub)
     return p
 
 

@@ -1,0 +1,254 @@
+"""The networked fleet simulator: one RobotNode per robot, messages through a faulty simulated network.
+
+Unlike `sim.fleet` (the ideal, vectorised integration of the coupled closed
+loop), every robot here is the very `agent.node.RobotNode` the robot process
+runs, on a `sim.network.SimTransport` in place of Zenoh.  All robots advance in
+lockstep virtual time: at tick n (t = n dt) the network advances to t, node
+faults due by t are applied, every running robot polls its transport, then
+every running robot steps (publishing s(t) and integrating [t, t + dt]).
+There is no wall clock and no thread; every random draw comes from the one
+root seed (the scenario's `seed`) through `agent.faults.link_rng`, so the same
+seed gives byte-identical timeseries.csv and events.csv.
+
+Node faults: a crashed robot stops stepping and publishing and is recorded as
+NaN; its simulated body is frozen.  A paused robot stops for the window, keeps
+its state (recorded frozen) and resumes; messages sent to it wait in its
+transport (at most the ring's capacity per neighbour, as in Zenoh).  A
+restart makes a new RobotNode (a new process): `fresh` from the robot's
+initial state, `resume` from the state it crashed in; either way it knows
+nothing of its neighbours until they are heard again.
+
+    pathsync netsim scenarios/faults/crash.toml --out runs/crash
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import time
+from collections import Counter
+from dataclasses import dataclass
+from pathlib import Path as FsPath
+from typing import Any, Callable
+
+import numpy as np
+import tomli_w
+
+from agent.closedloop import PSI, S, V, R, X, Y
+from agent.faults import FaultSchedule, NodeChange, parse_faults
+from agent.frenet import wrap_angle
+from agent.messages import Drop
+from agent.node import NodeOptions, RobotNode
+from agent.speed import outside_limits
+from sim import rundir
+from sim.metrics import compute_metrics
+from sim.network import Event, SimNetwork
+from sim.scenario import Scenario, parse_scenario
+from sim.timeseries import COLUMNS, Timeseries
+from topology.fields import Errors, Table, read_toml
+
+
+# -- the scenario file with its [faults] table -------------------------------------------------
+def load_fault_scenario(path: str | os.PathLike[str]) -> tuple[Scenario, FaultSchedule]:
+    """A scenario file with an optional [faults] table (agent.faults).  Raises InputError naming
+    the file and the field, for the scenario and the faults alike."""
+    name = os.fspath(path)
+    errors = Errors(name)
+    data = read_toml(name)
+    faults_raw = data.pop("faults", {})
+    sc = parse_scenario(data, name, FsPath(name).parent, errors, default_name=FsPath(name).stem)
+    sched = None
+    if sc is not None:
+        sched = parse_faults(Table(faults_raw, "faults", errors), sc.robot_ids)
+    errors.raise_if_any()
+    assert sc is not None and sched is not None
+    return sc, sched
+
+
+def node_options(sc: Scenario, schedule: FaultSchedule) -> NodeOptions:
+    a = schedule.agent
+    return NodeOptions(publish_every=1, telemetry_every=sc.record_every, compensate_delay=a.compensate_delay,
+                       detect_failures=a.detect_failures, stale_timeout_s=a.stale_timeout_s)
+
+
+# -- the run -----------------------------------------------------------------------------------
+class _Inbound:
+    """What AgentProcess does with its transport's callbacks, in virtual time."""
+
+    def __init__(self, sim: "NetSim", robot: str) -> None:
+        self.sim = sim
+        self.robot = robot
+
+    def on_s(self, sender: str, payload: bytes) -> None:
+        self.sim.nodes[self.robot].receive(sender, payload, self.sim.net.now_s)
+
+    def on_alive(self, robot: str, alive: bool) -> None:
+        self.sim.nodes[self.robot].set_alive(robot, alive, self.sim.net.now_s)
+
+    def on_oversized(self, sender: str) -> None:
+        self.sim.nodes[self.robot].drop(Drop.OVERSIZED)
+
+    def on_epoch(self, payload: bytes) -> None:
+        pass
+
+
+@dataclass
+class NetSimResult:
+    timeseries: Timeseries
+    events: list[Event]
+    vd_out_of_range: int
+    steps: int
+    nodes: dict[str, RobotNode]
+    network: SimNetwork
+    status: dict[str, str]
+
+
+class NetSim:
+    def __init__(self, sc: Scenario, schedule: FaultSchedule, *, seed: int | None = None,
+                 options: NodeOptions | None = None) -> None:
+        self.sc = sc
+        self.schedule = schedule
+        self.seed = sc.seed if seed is None else seed
+        self.opts = options or node_options(sc, schedule)
+        self.net = SimNetwork(sc.topology, schedule, self.seed, liveliness=schedule.agent.liveliness)
+        self.nodes: dict[str, RobotNode] = {}
+        self.status = {r: "up" for r in sc.robot_ids}
+        for r in sc.robot_ids:
+            self._start(r, None)
+
+    def _start(self, robot: str, state: np.ndarray | None) -> None:
+        tr = self.net.attach(robot, _Inbound(self, robot))
+        node = RobotNode(self.sc, robot, tr.publish_s, tr.publish_telemetry, self.opts, on_event=self.net.log)
+        if state is not None:
+            node.state = state.copy()
+        self.nodes[robot] = node
+
+    def apply(self, ch: NodeChange, t: float) -> None:
+        r = ch.robot
+        if ch.kind == "crash":
+            self.status[r] = "crashed"
+            self.net.log(t, "crash", r, "")
+            self.net.set_up(r, False)
+        elif ch.kind == "restart":
+            self.net.log(t, "restart", r, ch.state)
+            self._start(r, self.nodes[r].state if ch.state == "resume" else None)
+            self.status[r] = "up"
+            self.net.set_up(r, True)
+        elif ch.kind == "pause":
+            self.status[r] = "paused"
+            self.net.log(t, "pause", r, "")
+        elif ch.kind == "unpause":
+            self.status[r] = "up"
+            self.net.log(t, "unpause", r, "")
+
+    def run(self, duration_s: float | None = None, *, record_every: int | None = None,
+            progress: Callable[[float], None] | None = None) -> NetSimResult:
+        sc = self.sc
+        dt = sc.dt_s
+        duration = sc.duration_s if duration_s is None else duration_s
+        steps = int(round(duration / dt))
+        every = sc.record_every if record_every is None else record_every
+        robots = sc.robot_ids
+        lam = np.array([r.lam for r in sc.robots])
+        phi = np.array([r.phi for r in sc.robots])
+        n_rec = steps // every + 1
+        times = np.empty(n_rec)
+        cols = {c: np.full((n_rec, len(robots)), np.nan) for c in COLUMNS}
+        changes = list(self.schedule.node_changes())
+        ci = 0
+        out_of_range = 0
+        vmin, vmax = sc.speed.vmin_mps, sc.speed.vmax_mps
+        k = 0
+        progress_every = max(1, steps // 100)
+        for n in range(steps + 1):
+            t = n * dt
+            self.net.advance(t)
+            while ci < len(changes) and changes[ci].t <= t + 1e-9:
+                self.apply(changes[ci], t)
+                ci += 1
+            running = [r for r in robots if self.status[r] == "up"]
+            for r in running:
+                self.net.endpoints[r].poll()
+            rec = n % every == 0
+            for i, r in enumerate(robots):
+                node = self.nodes[r]
+                st = self.status[r]
+                if st == "up":
+                    y = node.state.copy() if rec else node.state
+                    ev = node.step(n)
+                    out_of_range += int(outside_limits(ev.vd, vmin, vmax))
+                elif st == "paused" and rec and node.last_eval is not None:
+                    y, ev = node.state, node.last_eval
+                else:
+                    continue
+                if rec:
+                    vals = (y[X], y[Y], wrap_angle(y[PSI]), y[S], y[S] / lam[i] - phi[i], ev.x1, ev.y1, ev.psi1,
+                            y[V], ev.vd, y[R], ev.F, ev.N, ev.V2)
+                    for c, v in zip(COLUMNS, vals):
+                        cols[c][k, i] = float(v)
+            if rec:
+                times[k] = t
+                k += 1
+            if progress is not None and n % progress_every == 0:
+                progress(t)
+        ts = Timeseries(times[:k], robots, {c: a[:k] for c, a in cols.items()})
+        return NetSimResult(ts, list(self.net.events), out_of_range, steps, dict(self.nodes), self.net,
+                            dict(self.status))
+
+
+def simulate_network(sc: Scenario, schedule: FaultSchedule | None = None, *, seed: int | None = None,
+                     duration_s: float | None = None, options: NodeOptions | None = None,
+                     progress: Callable[[float], None] | None = None) -> NetSimResult:
+    """Run the fleet of RobotNodes through the simulated network under `schedule` (none: no faults)."""
+    return NetSim(sc, schedule or FaultSchedule(), seed=seed, options=options).run(duration_s, progress=progress)
+
+
+# -- the run directory -------------------------------------------------------------------------
+def nominal_speeds(sc: Scenario) -> dict[str, float]:
+    return {r.id: r.lam * sc.speed.va_hat for r in sc.robots}
+
+
+def run_netsim(sc: Scenario, schedule: FaultSchedule, out: str | os.PathLike[str], *, seed: int | None = None,
+               duration_s: float | None = None,
+               progress: Callable[[float], None] | None = None) -> tuple[FsPath, dict[str, Any]]:
+    """Simulate, then write the run directory exactly as `pathsync sim` does (plus the events)."""
+    t0 = time.time()
+    seed = sc.seed if seed is None else seed
+    sc = sc.replace(seed=seed, **({} if duration_s is None else {"duration_s": duration_s}))
+    d = rundir.begin(out)
+    resolved = sc.to_dict()
+    if schedule.raw:
+        resolved["faults"] = schedule.raw
+    (d / "scenario.toml").write_text(tomli_w.dumps(resolved))
+    res = simulate_network(sc, schedule, progress=progress)
+    rundir.write_timeseries(d, res.timeseries)
+    rundir.write_events(d, res.events)
+    metrics = compute_metrics(res.timeseries, vmin=sc.speed.vmin_mps, vmax=sc.speed.vmax_mps,
+                              nominal_speed=nominal_speeds(sc), vd_out_of_range=res.vd_out_of_range)
+    metrics["kind"] = "netsim"
+    metrics["events"] = dict(sorted(Counter(e[1] for e in res.events).items()))
+    metrics["final_status"] = res.status
+    rundir.write_json(d / "metrics.json", metrics)
+    rundir.write_json(d / "meta.json", rundir.meta(sc, kind="netsim", steps=res.steps, started_unix=t0,
+                                                   wall_time_s=time.time() - t0))
+    rundir.finish(d)
+    return d, metrics
+
+
+def add_subcommand(sub: Any) -> None:
+    """`pathsync netsim SCENARIO --out DIR [--seed N] [--duration S]`."""
+    s = sub.add_parser("netsim", help="run the fleet of robot nodes through a simulated faulty network")
+    s.add_argument("scenario")
+    s.add_argument("--out", required=True, help="run directory to write")
+    s.add_argument("--duration", type=float, help="simulated seconds (default: the scenario's)")
+    s.add_argument("--seed", type=int, help="root seed (default: the scenario's)")
+    s.set_defaults(func=cmd_netsim)
+
+
+def cmd_netsim(args: argparse.Namespace) -> int:
+    sc, sched = load_fault_scenario(args.scenario)
+    d, m = run_netsim(sc, sched, args.out, seed=args.seed, duration_s=args.duration)
+    sp = m["final_spread"]
+    print(f"wrote {d}: final spread {sp if sp is None else format(sp, '.3g')}, speeds "
+          + ", ".join(f"{r}={v:.4f}" for r, v in m["final_speed_mps"].items() if v is not None))
+    return 0
