@@ -56,10 +56,18 @@ def cmd_sim(args: argparse.Namespace) -> int:
         sc = sc.replace(seed=args.seed)
     duration = args.duration if args.duration is not None else sc.duration_s
     show, done = _progress_line("sim", duration)
-    d, metrics = run_simulation(sc, args.out, duration_s=args.duration, progress=show)
+    if sc.faults:
+        # a fault schedule needs robot nodes exchanging messages: the networked simulator
+        from sim.netsim import load_fault_scenario, run_netsim
+
+        _, schedule = load_fault_scenario(args.scenario)
+        d, metrics = run_netsim(sc, schedule, args.out, duration_s=args.duration, progress=show)
+    else:
+        d, metrics = run_simulation(sc, args.out, duration_s=args.duration, progress=show)
     done()
-    print(f"wrote {d}: final spread {metrics['final_spread']:.3g}, speeds "
-          + ", ".join(f"{r}={v:.4f}" for r, v in metrics["final_speed_mps"].items()))
+    sp = metrics["final_spread"]
+    print(f"wrote {d}: final spread {'n/a' if sp is None else format(sp, '.3g')}, speeds "
+          + ", ".join(f"{r}={v:.4f}" for r, v in metrics["final_speed_mps"].items() if v is not None))
     return 0
 
 

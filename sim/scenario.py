@@ -78,6 +78,7 @@ class Scenario:
     gains: Gains
     robots: tuple[RobotSpec, ...]
     source: str = field(default="", compare=False)
+    faults: dict[str, Any] = field(default_factory=dict)  # the [faults] table as written (agent.faults)
 
     @property
     def record_every(self) -> int:
@@ -144,6 +145,7 @@ class Scenario:
             "gains": {"k0": self.gains.k0, "epsilon": self.gains.eps, "k1": self.gains.k1, "k2": self.gains.k2,
                       "k3": self.gains.k3, "k4": self.gains.k4},
             "robots": {r.id: _robot_dict(r) for r in self.robots},
+            **({"faults": self.faults} if self.faults else {}),
         }
 
 
@@ -350,11 +352,18 @@ def parse_scenario(data: Any, name: str, base_dir: FsPath, errors: Errors, *, de
             spec = _robot(Table(_merge(defaults_raw, own), rtab.field(rid), errors, merged_origins), rid, speed)
             if spec is not None:
                 robots.append(spec)
+    # the fault schedule (agent.faults), checked against the robots it names
+    faults_raw = top.raw("faults", {})
+    if topology is not None:
+        from agent.faults import parse_faults
+
+        parse_faults(Table(faults_raw, "faults", errors), topology.robots)
     top.finish()
     if errors.count > n0 or topology is None:
         return None
     return Scenario(sc_name, fleet, seed, duration, dt, rate, allow_disc, topology,
-                    SpeedProfile(vmin, vmax, va, vb), gains, tuple(robots), source=name)
+                    SpeedProfile(vmin, vmax, va, vb), gains, tuple(robots), source=name,
+                    faults=faults_raw if isinstance(faults_raw, dict) else {})
 
 
 def _robot(t: Table, rid: str, speed: tuple[float, float, float, float] | None) -> RobotSpec | None:
