@@ -136,7 +136,7 @@ class AgentProcess:
         dt = self.sc.dt_s
         duration = self.opts.duration_s if self.opts.duration_s is not None else self.sc.duration_s
         n_end = int(round(duration / dt))
-        n = max(0, math.ceil(self.clock.now_s() / dt - 1e-9))
+        n = max(0, math.floor(self.clock.now_s() / dt))  # the current tick, even if a little late
         self.event("start", self.opts.robot, f"tick {n}")
         parent = int(os.environ.get(PARENT_ENV, "0") or 0)
         while n <= n_end and not self.stop.is_set():
