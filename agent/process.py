@@ -28,6 +28,7 @@ from agent.zconfig import DEFAULT_ROUTER, zenoh_config
 from sim.scenario import Scenario
 
 PARENT_ENV = "PATHSYNC_PARENT_PID"
+CATCH_UP_S = 0.5  # simulated seconds
 
 
 def die_with_parent() -> None:
@@ -136,7 +137,10 @@ class AgentProcess:
         dt = self.sc.dt_s
         duration = self.opts.duration_s if self.opts.duration_s is not None else self.sc.duration_s
         n_end = int(round(duration / dt))
-        n = max(0, math.floor(self.clock.now_s() / dt))  # the current tick, even if a little late
+        # a robot a little late for the epoch runs the ticks it missed; one started well after it
+        # (a late joiner, a restart) begins at the current tick from its initial state
+        now = self.clock.now_s()
+        n = 0 if now < CATCH_UP_S else math.floor(now / dt)
         self.event("start", self.opts.robot, f"tick {n}")
         parent = int(os.environ.get(PARENT_ENV, "0") or 0)
         while n <= n_end and not self.stop.is_set():
