@@ -243,6 +243,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     from sim.netsim import add_subcommand as add_netsim  # the networked simulator with faults
     add_netsim(sub)
+    from sim.sweep import add_subcommand as add_sweep  # grids of runs over scenario parameters
+    add_sweep(sub)
     return p
 
 
