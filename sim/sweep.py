@@ -447,8 +447,7 @@ def write_figures(d: Path, params: Sequence[Param], rows: Sequence[dict[str, Any
     def heat(key: str, name: str, title: str, log: bool, fmt: str) -> None:
         z = arr(key).reshape(n0, n1)
         fig, ax = plt.subplots(figsize=(1.2 + 0.9 * max(n1, 4), 1.0 + 0.7 * max(n0, 4)))
-        cmap = plt.get_cmap("viridis").copy()
-        cmap.set_bad("0.8")
+        cmap = plt.get_cmap("viridis").with_extremes(bad="0.8")
         masked = np.ma.masked_invalid(np.maximum(z, 1e-16) if log else z)
         norm = None
         if log and masked.count():
