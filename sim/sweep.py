@@ -223,8 +223,9 @@ def run_point(data: dict[str, Any], name: str, netsim: bool) -> dict[str, Any]:
         ts, out_of_range = res.timeseries, res.vd_out_of_range
     m = compute_metrics(ts, vmin=sc.speed.vmin_mps, vmax=sc.speed.vmax_mps, nominal_speed=nominal,
                         vd_out_of_range=out_of_range)
-    return {"final_spread": m["final_spread"], "settling_time_1e-2_s": m["settling_time_s"]["0.01"],
-            "settling_time_1e-3_s": m["settling_time_s"]["0.001"],
+    settle = {k: None if v is None else round(v, 6) for k, v in m["settling_time_s"].items()}  # record times
+    return {"final_spread": m["final_spread"], "settling_time_1e-2_s": settle["0.01"],
+            "settling_time_1e-3_s": settle["0.001"],
             "final_speed_error_max_mps": m["final_speed_error_max_mps"],
             "vd_out_of_range_count": m["vd_out_of_range_count"]}
 
@@ -392,7 +393,9 @@ def sweep_csv(params: Sequence[Param], rows: Sequence[dict[str, Any]]) -> str:
 
 # -- figures -------------------------------------------------------------------------------------
 def write_figures(d: Path, params: Sequence[Param], rows: Sequence[dict[str, Any]]) -> list[Path]:
-    """Two params: heatmaps of settling time to 1e-2 and of final spread (log colour); one: line plots."""
+    """Two params: heatmaps of settling time to 1e-2 and of final spread (log colour); one: line plots.
+    A param with a single value is a constant, not an axis."""
+    params = [p for p in params if len(p.values) > 1] or list(params[:1])
     if len(params) not in (1, 2):
         return []
     import matplotlib
