@@ -395,7 +395,10 @@ def sweep_csv(params: Sequence[Param], rows: Sequence[dict[str, Any]]) -> str:
 def write_figures(d: Path, params: Sequence[Param], rows: Sequence[dict[str, Any]]) -> list[Path]:
     """Two params: heatmaps of settling time to 1e-2 and of final spread (log colour); one: line plots.
     A param with a single value is a constant, not an axis."""
+    consts = [p for p in params if len(p.values) == 1]
     params = [p for p in params if len(p.values) > 1] or list(params[:1])
+    note = ", ".join(f"{p.name}={value_text(rows[0][p.name])}" for p in consts if p not in params) if rows else ""
+    note = f"\n({note})" if note else ""
     if len(params) not in (1, 2):
         return []
     import matplotlib
@@ -422,13 +425,13 @@ def write_figures(d: Path, params: Sequence[Param], rows: Sequence[dict[str, Any
         fig, ax = plt.subplots(figsize=(6.5, 4))
         for key, label in (("settling_time_1e-2_s", "to 1e-2"), ("settling_time_1e-3_s", "to 1e-3")):
             y = arr(key)
-            ax.plot(x, y, "o-", label=label)
+            line, = ax.plot(x, y, "o-", label=label)
             never = np.isnan(y)
             if never.any():
-                ax.plot(x[never], np.zeros(never.sum()), "x", color="r")
+                ax.plot(x[never], np.zeros(never.sum()), "x", color=line.get_color())
         ax.set_xlabel(params[0].name)
         ax.set_ylabel("settling time of the spread (s)")
-        ax.set_title("settling time (x on the axis: never settled by the horizon)", fontsize=9)
+        ax.set_title("settling time (x on the axis: never settled by the horizon)" + note, fontsize=9)
         ax.legend(fontsize=8)
         save(fig, "sweep_settling_time.png")
         fig, ax = plt.subplots(figsize=(6.5, 4))
@@ -437,7 +440,7 @@ def write_figures(d: Path, params: Sequence[Param], rows: Sequence[dict[str, Any
         ax.axhline(1e-2, color="0.5", ls=":", lw=0.8)
         ax.set_xlabel(params[0].name)
         ax.set_ylabel("final spread max gamma - min gamma")
-        ax.set_title("final coordination spread (dotted: 1e-2)", fontsize=9)
+        ax.set_title("final coordination spread (dotted: 1e-2)" + note, fontsize=9)
         save(fig, "sweep_final_spread.png")
         return out
 
@@ -461,7 +464,7 @@ def write_figures(d: Path, params: Sequence[Param], rows: Sequence[dict[str, Any
         ax.set_yticks(range(n0), ys, fontsize=8)
         ax.set_xlabel(p1.name)
         ax.set_ylabel(p0.name)
-        ax.set_title(title + ("  (grey: never settled)" if not log else ""), fontsize=9)
+        ax.set_title(title + ("  (grey: never settled)" if not log else "") + note, fontsize=9)
         if annotate:
             for i in range(n0):
                 for j in range(n1):
