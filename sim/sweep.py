@@ -333,7 +333,8 @@ def run_sweep(scenario: str, param_texts: Sequence[str], out: str | os.PathLike[
                 bar.step(point_text(params, points[i]))
     else:
         ctx = multiprocessing.get_context("spawn")
-        with ProcessPoolExecutor(max_workers=min(workers, len(jobs)), mp_context=ctx) as pool:
+        pool = ProcessPoolExecutor(max_workers=min(workers, len(jobs)), mp_context=ctx)
+        try:
             pending = {pool.submit(_run_indexed, job) for job in jobs}
             while pending:
                 finished, pending = wait(pending, return_when=FIRST_COMPLETED)
@@ -342,6 +343,10 @@ def run_sweep(scenario: str, param_texts: Sequence[str], out: str | os.PathLike[
                     results[i] = m
                     if bar:
                         bar.step(point_text(params, points[i]))
+        except BaseException:  # Ctrl-C or a failed point: run no more points (DIR keeps INCOMPLETE)
+            pool.shutdown(wait=False, cancel_futures=True)
+            raise
+        pool.shutdown()
     if bar:
         bar.close()
     seeds = sorted({int(data.get("seed", 0)) for data in datas})
