@@ -5,6 +5,19 @@ liveliness token, publishes its s and telemetry, subscribes to exactly its
 neighbours' s keys, and runs its control loop against an injected clock from
 the shared start epoch.  It exits when its duration is over, on SIGTERM or
 SIGINT, or when the launcher that started it dies.
+
+With a [faults] table in the scenario (agent.faults), the link faults are
+applied on this robot's receive path by `agent.faultylink.FaultyLinks`, per
+directed link neighbour -> me, and the node's failure handling takes its
+settings from [faults.agent]: liveliness changes reach `RobotNode.set_alive`
+(unless `liveliness = false`), and the node's neighbour_dropped /
+neighbour_readmitted changes are published as events.  Node faults (crash,
+pause, restart) are the launcher's business: real signals, new processes.
+
+A loop that finds itself more than RESYNC_GAP_S of simulated time behind (the
+process was stopped with SIGSTOP, or descheduled that long) does not replay the
+ticks it missed: it goes on from the current tick with the state it had, as a
+paused robot of the simulated network does, and logs a `resync` event.
 """
 
 from __future__ import annotations
@@ -20,7 +33,11 @@ from typing import Callable
 
 import msgpack
 
+import numpy as np
+
 from agent.clock import Clock, ScaledWallClock
+from agent.faults import FaultSchedule
+from agent.faultylink import FaultyLinks, schedule_of
 from agent.messages import Drop
 from agent.node import NodeOptions, RobotNode
 from agent.transport import ZenohTransport
@@ -28,6 +45,8 @@ from agent.zconfig import DEFAULT_ROUTER, zenoh_config
 from sim.scenario import Scenario
 
 PARENT_ENV = "PATHSYNC_PARENT_PID"
+RESUME_KEYS = ("x", "y", "psi", "v", "r", "s")  # the state rows [X, Y, psiB, v, r, s], as in telemetry
+RESYNC_GAP_S = 1.0  # simulated seconds behind after which the loop skips to the current tick
 
 
 def die_with_parent() -> None:
@@ -54,6 +73,7 @@ class AgentOptions:
     publish_rate_hz: float = 50.0  # s messages per simulated second (at most one per control step)
     wait_neighbours_s: float = 30.0  # wall seconds to wait for the neighbours before starting
     compensate_delay: bool = False
+    resume_state: dict[str, float] | None = None  # a restart with state "resume": start from this state
 
 
 class AgentProcess:
@@ -72,9 +92,23 @@ class AgentProcess:
         self.stop = asyncio.Event()
         rate = opts.publish_rate_hz
         every = max(1, round(1.0 / (rate * sc.dt_s)))
-        self.node = RobotNode(sc, opts.robot, self._publish_s, self._publish_telemetry,
-                              NodeOptions(publish_every=every, telemetry_every=sc.record_every,
-                                          compensate_delay=opts.compensate_delay))
+        self.schedule: FaultSchedule | None = schedule_of(sc)
+        a = self.schedule.agent if self.schedule is not None else None
+        # with a [faults] table, its [faults.agent] settings (their defaults if it is absent), as
+        # sim.netsim does; without one, the paper's law (no failure detection)
+        node_opts = NodeOptions(publish_every=every, telemetry_every=sc.record_every,
+                                compensate_delay=opts.compensate_delay or bool(a and a.compensate_delay),
+                                **({"detect_failures": a.detect_failures, "stale_timeout_s": a.stale_timeout_s}
+                                   if a is not None else {}))
+        self.use_liveliness = a.liveliness if a is not None else True
+        self.node = RobotNode(sc, opts.robot, self._publish_s, self._publish_telemetry, node_opts,
+                              on_event=self._node_event)
+        if opts.resume_state is not None:
+            self.node.state = np.array([float(opts.resume_state[k]) for k in RESUME_KEYS])
+        self.links: FaultyLinks | None = None
+        if self.schedule is not None and self.schedule.has_link_faults:
+            self.links = FaultyLinks(self, self.schedule, sc.seed, opts.robot, list(self.node.neighbours),
+                                     lambda: None if self.clock is None else self.clock.now_s(), self._emit)
         self.transport: ZenohTransport | None = None
 
     def _publish_s(self, payload: bytes) -> None:
@@ -108,16 +142,33 @@ class AgentProcess:
         (self.alive.add if alive else self.alive.discard)(robot)
         if self.alive >= set(self.node.neighbours):
             self.neighbours_ready.set()
+        if self.use_liveliness:
+            self.node.set_alive(robot, alive, self.clock.now_s() if self.clock is not None else 0.0)
         self.event("alive" if alive else "lost", robot)
 
     def event(self, kind: str, robot: str, detail: str = "") -> None:
+        if self.clock is not None:
+            self._emit(self.clock.now_s(), kind, robot, detail)
+
+    def _emit(self, t: float, kind: str, robot: str, detail: str) -> None:
         if self.transport is not None and self.clock is not None:
-            self.transport.publish_event(msgpack.packb({"t": self.clock.now_s(), "kind": kind, "robot": robot,
+            self.transport.publish_event(msgpack.packb({"t": t, "kind": kind, "robot": robot,
                                                         "detail": detail, "by": self.opts.robot}))
+
+    def _node_event(self, t: float, kind: str, robot: str, detail: str) -> None:
+        self._emit(t, kind, robot, detail)  # neighbour_dropped / neighbour_readmitted
+
+    def poll(self) -> None:
+        """The s messages of this tick: the transport's, then through the link faults if any."""
+        assert self.transport is not None
+        self.transport.poll()
+        if self.links is not None:
+            self.links.deliver_due()
 
     async def run(self, session) -> int:
         loop = asyncio.get_running_loop()
-        self.transport = ZenohTransport(session, self.sc.fleet, self.opts.robot, list(self.node.neighbours), loop, self)
+        self.transport = ZenohTransport(session, self.sc.fleet, self.opts.robot, list(self.node.neighbours), loop,
+                                        self.links if self.links is not None else self)
         if not self.node.neighbours:
             self.neighbours_ready.set()
         # until the epoch is known and has come, and until every neighbour is up, the robot waits
@@ -137,18 +188,29 @@ class AgentProcess:
         duration = self.opts.duration_s if self.opts.duration_s is not None else self.sc.duration_s
         n_end = int(round(duration / dt))
         n = max(0, math.ceil(self.clock.now_s() / dt - 1e-9))
-        self.event("start", self.opts.robot, f"tick {n}")
+        self.event("start", self.opts.robot, f"tick {n}" + (" resume" if self.opts.resume_state else ""))
         parent = int(os.environ.get(PARENT_ENV, "0") or 0)
         while n <= n_end and not self.stop.is_set():
             t = n * dt
             await self.clock.sleep_until(t)
-            if self.clock.now_s() - t > dt:
+            late = self.clock.now_s() - t
+            if late > dt:
                 self.node.count.deadline_misses += 1
-            self.transport.poll()
+            if late > RESYNC_GAP_S:  # stopped (SIGSTOP) or starved: go on from now, with the state held
+                skip_to = max(n, math.ceil(self.clock.now_s() / dt - 1e-9))
+                self.event("resync", self.opts.robot, f"tick {n} -> {skip_to}: {late:.3f} s behind")
+                n = skip_to
+                if n > n_end:
+                    break
+                t = n * dt
+            self.poll()
             self.node.step(n)
             n += 1
             if parent and n % 100 == 0 and os.getppid() != parent:
                 break
+        if self.links is not None:
+            self.links.close()
+            self.event("link_faults", self.opts.robot, " ".join(f"{k}={v}" for k, v in self.links.counts.items()))
         self.event("stop", self.opts.robot, f"tick {n}")
         await asyncio.sleep(0.1)  # let the last samples leave before the session closes
         self.transport.close()

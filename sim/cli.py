@@ -98,9 +98,24 @@ def cmd_agent(args: argparse.Namespace) -> int:
         except ValueError:
             raise InputError([Problem("--epoch", "", f"expected Unix seconds, 'now' or 'announce', got {args.epoch!r}")]) from None
     connect = tuple(args.connect) if args.connect else (() if mode == "peer" else (DEFAULT_ROUTER,))
+    resume = None
+    if args.resume_state is not None:
+        import json
+
+        from agent.process import RESUME_KEYS
+
+        try:
+            resume = json.loads(args.resume_state)
+            ok = isinstance(resume, dict) and all(isinstance(resume.get(k), (int, float)) and
+                                                  not isinstance(resume.get(k), bool) for k in RESUME_KEYS)
+        except ValueError:
+            ok = False
+        if not ok:
+            raise InputError([Problem("--resume-state", "", "expected a JSON object with numbers "
+                                      + ", ".join(RESUME_KEYS))])
     opts = AgentOptions(robot=args.robot, mode=mode, connect=connect, listen=tuple(args.listen or ()),
                         time_scale=args.time_scale, epoch_unix=epoch, duration_s=args.duration,
-                        compensate_delay=args.compensate_delay,
+                        compensate_delay=args.compensate_delay, resume_state=resume,
                         **({"publish_rate_hz": args.publish_rate} if args.publish_rate else {}))
     return run_agent(sc, opts)
 
@@ -200,6 +215,8 @@ def build_parser() -> argparse.ArgumentParser:
                    "(default 50, at most one per control step)")
     a.add_argument("--compensate-delay", action="store_true",
                    help="predict each neighbour's s forward from its timestamp at the nominal rate")
+    a.add_argument("--resume-state", metavar="JSON", help="start from this state (a restart that resumes): "
+                   '{"x", "y", "psi", "v", "r", "s"} as in telemetry')
     a.set_defaults(func=cmd_agent)
 
     ro = sub.add_parser("router", help="run a Zenoh router (mode router)")
