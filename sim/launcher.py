@@ -6,6 +6,16 @@ coordination spread, from the telemetry), stops everything at the end or on
 Ctrl-C / SIGTERM (SIGTERM first, SIGKILL after a grace period), and writes the
 run directory from the recording.  Children die with the launcher even when it
 is SIGKILLed: each sets PR_SET_PDEATHSIG at start and checks its parent.
+
+Node faults of the scenario's [faults] table (agent.faults) are real signals to
+real processes, each at its wall time epoch + t / K: a crash is SIGKILL of the
+robot's agent process, a pause SIGSTOP and, at the window's end, SIGCONT, and a
+restart a new agent process for that robot (`fresh`: from its initial state at
+the current tick, as a late joiner; `resume`: from the state of the last
+telemetry sample the launcher's monitor received before the crash, passed with
+--resume-state).  Each is published as an event (by "launcher") and kept in the
+run's events.csv; meta.json records the seed, the [faults] table and every
+process, restarted ones with their own PID.
 """
 
 from __future__ import annotations
@@ -21,10 +31,13 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import json
+
 import msgpack
 import numpy as np
 
-from agent.messages import epoch_key, robot_of_key
+from agent.faultylink import schedule_of
+from agent.messages import epoch_key, events_key, robot_of_key
 from agent.process import PARENT_ENV
 from agent.zconfig import zenoh_config
 from sim import rundir
@@ -86,6 +99,9 @@ class Launcher:
         self.started_s: float | None = None
         self.latest: dict[str, dict[str, Any]] = {}
         self.alive: set[str] = set()
+        self.schedule = schedule_of(sc)
+        self.fault_events: list[tuple[float, str, str, str]] = []  # node faults applied, as events
+        self.crash_state: dict[str, dict[str, Any]] = {}  # robot -> its last telemetry before the crash
         self.env = dict(os.environ, **{PARENT_ENV: str(os.getpid())})
         self.env.setdefault("PYTHONUNBUFFERED", "1")
 
@@ -209,10 +225,13 @@ class Launcher:
                         self.on_alive, robot_of_key(str(s.key_expr)), s.kind == zenoh.SampleKind.PUT), history=True),
                 ]
                 epoch_pub = session.declare_publisher(epoch_key(sc.fleet))
+                events_pub = session.declare_publisher(events_key(sc.fleet))
 
-                def agent_args(robot: str) -> list[str]:
+                def agent_args(robot: str, resume: dict[str, Any] | None = None) -> list[str]:
                     args = ["agent", str(scenario_file), "--robot", robot, "--time-scale", repr(opts.time_scale),
                             "--epoch", "announce", "--duration", repr(duration)]
+                    if resume is not None:
+                        args += ["--resume-state", json.dumps(resume)]
                     if opts.publish_rate_hz:
                         args += ["--publish-rate", repr(opts.publish_rate_hz)]
                     if opts.compensate_delay:
@@ -245,12 +264,65 @@ class Launcher:
                 epoch_pub.put(announce)
                 last_announce = time.monotonic()
                 late = sorted((opts.late_s[r], r) for r in sc.robot_ids if r not in first)
+                changes = list(self.schedule.node_changes()) if self.schedule is not None else []
+                changes = [c for c in changes if c.t <= duration]
+                restarts = 0
+
+                def current(robot: str) -> Child | None:
+                    mine = [a for a in agents if a.name == robot]
+                    return mine[-1] if mine else None
+
+                def fault_event(kind: str, robot: str, detail: str) -> None:
+                    ev = (float((time.time() - epoch) * opts.time_scale), kind, robot, detail)
+                    self.fault_events.append(ev)
+                    events_pub.put(msgpack.packb({"t": ev[0], "kind": kind, "robot": robot, "detail": detail,
+                                                  "by": "launcher"}))
+
+                async def apply(ch) -> None:
+                    nonlocal restarts
+                    child = current(ch.robot)
+                    pid = child.pid if child is not None else None
+                    sched = f"at_s={ch.t:g}"
+                    if ch.kind == "restart":
+                        resume = None
+                        if ch.state == "resume":
+                            last = self.crash_state.get(ch.robot) or {}
+                            if all(isinstance(last.get(k), (int, float)) for k in ("x", "y", "psi", "v", "r", "s")):
+                                resume = {k: float(last[k]) for k in ("x", "y", "psi", "v", "r", "s")}
+                        restarts += 1
+                        new = await self.spawn("agent", ch.robot, _cmd(*agent_args(ch.robot, resume)),
+                                               logs / f"{ch.robot}.restart{restarts}.log")
+                        agents.append(new)
+                        how = ch.state if resume is not None or ch.state == "fresh" else "fresh (no state to resume)"
+                        rs = f" from t={self.crash_state.get(ch.robot, {}).get('t')}" if resume is not None else ""
+                        fault_event("restart", ch.robot, f"{how}{rs} pid={new.pid} (was {pid}) {sched}")
+                        return
+                    if child is None or child.proc.returncode is not None:
+                        fault_event(ch.kind, ch.robot, f"no process to signal {sched}")
+                        return
+                    if ch.kind == "crash":
+                        self.drain_telemetry()
+                        if ch.robot in self.latest:
+                            self.crash_state[ch.robot] = dict(self.latest[ch.robot])
+                        os.kill(pid, signal.SIGKILL)
+                        fault_event("crash", ch.robot, f"SIGKILL pid={pid} {sched}")
+                    elif ch.kind == "pause":
+                        os.kill(pid, signal.SIGSTOP)
+                        fault_event("pause", ch.robot, f"SIGSTOP pid={pid} {sched}")
+                    elif ch.kind == "unpause":
+                        os.kill(pid, signal.SIGCONT)
+                        fault_event("unpause", ch.robot, f"SIGCONT pid={pid} {sched}")
+
                 # run until every agent has finished its duration, or we are stopped
                 end_wall = epoch + (duration + max(opts.late_s.values(), default=0.0)) / opts.time_scale + 10.0 + 0.05 * n
-                while not self.stop.is_set() and (late or any(a.proc.returncode is None for a in agents)):
+                while not self.stop.is_set() and (late or changes or any(a.proc.returncode is None for a in agents)):
                     if late and time.time() >= epoch + late[0][0] / opts.time_scale:
                         robot = late.pop(0)[1]
                         agents.append(await self.spawn("agent", robot, _cmd(*agent_args(robot)), logs / f"{robot}.log"))
+                    while changes and time.time() >= epoch + changes[0].t / opts.time_scale:
+                        await apply(changes.pop(0))
+                    if changes:
+                        self.drain_telemetry()  # the latest state of each robot, for a restart that resumes
                     if time.monotonic() - last_announce > 0.25:
                         epoch_pub.put(announce)  # for robots that start late
                         last_announce = time.monotonic()
@@ -260,8 +332,11 @@ class Launcher:
                     if opts.progress and sys.stderr.isatty():
                         sys.stderr.write(self.progress_line(duration))
                         sys.stderr.flush()
+                    wait = 0.1
+                    if changes:  # be on time for the next node fault
+                        wait = max(0.0, min(wait, epoch + changes[0].t / opts.time_scale - time.time()))
                     try:
-                        await asyncio.wait_for(self.stop.wait(), 0.1)
+                        await asyncio.wait_for(self.stop.wait(), wait)
                     except asyncio.TimeoutError:
                         pass
                 if opts.progress and sys.stderr.isatty():
@@ -269,6 +344,7 @@ class Launcher:
                 for sub in subs:
                     sub.undeclare()
                 epoch_pub.undeclare()
+                events_pub.undeclare()
             await self.terminate(agents, opts.grace_s)
             await asyncio.sleep(0.3)  # the recorder drains what is in flight
             await self.terminate([recorder], max(opts.grace_s, 5.0))
@@ -282,7 +358,9 @@ class Launcher:
                 "startup_s": self.started_s,
                 "processes": [{"role": c.role, "name": c.name, "pid": c.pid, "returncode": c.proc.returncode}
                               for c in self.children],
-                "interrupted": self.interrupted or None}
+                "interrupted": self.interrupted or None,
+                "faults": {"seed": sc.seed, "table": sc.faults, "node_faults": [list(e) for e in self.fault_events]}
+                if sc.faults else None}
 
     def _interrupt(self, sig: int) -> None:
         self.interrupted = signal.Signals(sig).name
@@ -329,11 +407,14 @@ def run_fleet(sc: Scenario, out: str | os.PathLike[str], opts: FleetOptions) -> 
     sc_run = sc.replace(duration_s=duration)
     rundir.write_scenario(d, sc_run)
     sc_run = load_scenario(d / "scenario.toml")  # exactly what the agents read
-    launch = asyncio.run(Launcher(sc_run, d, opts).run())
+    launcher = Launcher(sc_run, d, opts)
+    launch = asyncio.run(launcher.run())
     rec = read_recording(d / "recording.mcap")
     ts = rec.timeseries(sc_run.robot_ids)
     rundir.write_timeseries(d, ts)
-    rundir.write_events(d, rec.events)
+    # the launcher's node faults are in the recording too, unless the recorder missed one
+    events = list(rec.events) + [e for e in launcher.fault_events if e not in set(rec.events)]
+    rundir.write_events(d, sorted(events, key=lambda e: e[0]))
     metrics = fleet_metrics(sc_run, rec, ts)
     if opts.compare_sim and ts.t.size:
         metrics["difference_from_sim"] = compare_with_sim(sc_run, ts, duration)
