@@ -74,6 +74,7 @@ class AgentOptions:
     wait_neighbours_s: float = 30.0  # wall seconds to wait for the neighbours before starting
     compensate_delay: bool = False
     resume_state: dict[str, float] | None = None  # a restart with state "resume": start from this state
+    start_at_s: float | None = None  # a process started ahead of its restart: appear only at this time
 
 
 class AgentProcess:
@@ -167,6 +168,12 @@ class AgentProcess:
 
     async def run(self, session) -> int:
         loop = asyncio.get_running_loop()
+        if self.opts.start_at_s is not None and self.clock is not None:
+            # started ahead of time (a restart, so that Python and Zenoh are up by then): no token, no
+            # subscription, nothing on the wire before start_at_s
+            await self._until_stop(self.clock.sleep_until(self.opts.start_at_s))
+            if self.stop.is_set():
+                return 0
         self.transport = ZenohTransport(session, self.sc.fleet, self.opts.robot, list(self.node.neighbours), loop,
                                         self.links if self.links is not None else self)
         if not self.node.neighbours:

@@ -116,6 +116,7 @@ def cmd_agent(args: argparse.Namespace) -> int:
     opts = AgentOptions(robot=args.robot, mode=mode, connect=connect, listen=tuple(args.listen or ()),
                         time_scale=args.time_scale, epoch_unix=epoch, duration_s=args.duration,
                         compensate_delay=args.compensate_delay, resume_state=resume,
+                        start_at_s=args.start_at,
                         **({"publish_rate_hz": args.publish_rate} if args.publish_rate else {}))
     return run_agent(sc, opts)
 
@@ -217,6 +218,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="predict each neighbour's s forward from its timestamp at the nominal rate")
     a.add_argument("--resume-state", metavar="JSON", help="start from this state (a restart that resumes): "
                    '{"x", "y", "psi", "v", "r", "s"} as in telemetry')
+    a.add_argument("--start-at", type=float, metavar="T", help="stay off the wire until simulated time T "
+                   "(a restarted process started ahead of time; needs --epoch)")
     a.set_defaults(func=cmd_agent)
 
     ro = sub.add_parser("router", help="run a Zenoh router (mode router)")

@@ -10,7 +10,9 @@ is SIGKILLed: each sets PR_SET_PDEATHSIG at start and checks its parent.
 Node faults of the scenario's [faults] table (agent.faults) are real signals to
 real processes, each at its wall time epoch + t / K: a crash is SIGKILL of the
 robot's agent process, a pause SIGSTOP and, at the window's end, SIGCONT, and a
-restart a new agent process for that robot (`fresh`: from its initial state at
+restart a new agent process for that robot (started up to RESTART_LEAD_S
+ahead, once the old one is dead, and kept off the wire until the restart time
+with --start-at, so that interpreter and session start-up do not delay it; `fresh`: from its initial state at
 the current tick, as a late joiner; `resume`: from the state of the last
 telemetry sample the launcher's monitor received before the crash, passed with
 --resume-state).  Each is published as an event (by "launcher") and kept in the
@@ -48,6 +50,9 @@ from sim.runs import nominal_speeds
 from sim.scenario import Scenario, load_scenario
 
 
+RESTART_LEAD_S = 1.5  # wall seconds: a restarted robot's process starts this much ahead (Python, Zenoh)
+
+
 class FleetError(RuntimeError):
     """The fleet could not be started or run."""
 
@@ -78,6 +83,7 @@ class Child:
     role: str
     name: str
     proc: asyncio.subprocess.Process
+    resumed: bool = False  # a restarted robot's process that resumes the crashed state
 
     @property
     def pid(self) -> int:
@@ -227,11 +233,17 @@ class Launcher:
                 epoch_pub = session.declare_publisher(epoch_key(sc.fleet))
                 events_pub = session.declare_publisher(events_key(sc.fleet))
 
-                def agent_args(robot: str, resume: dict[str, Any] | None = None) -> list[str]:
+                def agent_args(robot: str, resume: dict[str, Any] | None = None, known_epoch: float | None = None,
+                               start_at: float | None = None) -> list[str]:
+                    # a restarted process is told the epoch at once: waiting for the next announcement
+                    # would delay its start by up to 0.25 s of wall time (2.5 s simulated at K = 10)
                     args = ["agent", str(scenario_file), "--robot", robot, "--time-scale", repr(opts.time_scale),
-                            "--epoch", "announce", "--duration", repr(duration)]
+                            "--epoch", "announce" if known_epoch is None else repr(known_epoch),
+                            "--duration", repr(duration)]
                     if resume is not None:
                         args += ["--resume-state", json.dumps(resume)]
+                    if start_at is not None:
+                        args += ["--start-at", repr(start_at)]
                     if opts.publish_rate_hz:
                         args += ["--publish-rate", repr(opts.publish_rate_hz)]
                     if opts.compensate_delay:
@@ -267,6 +279,21 @@ class Launcher:
                 changes = list(self.schedule.node_changes()) if self.schedule is not None else []
                 changes = [c for c in changes if c.t <= duration]
                 restarts = 0
+                prepared: dict[int, Child] = {}  # id of a restart change -> its process, started ahead
+
+                async def prepare(ch) -> Child:
+                    nonlocal restarts
+                    resume = None
+                    if ch.state == "resume":
+                        last = self.crash_state.get(ch.robot) or {}
+                        if all(isinstance(last.get(k), (int, float)) for k in ("x", "y", "psi", "v", "r", "s")):
+                            resume = {k: float(last[k]) for k in ("x", "y", "psi", "v", "r", "s")}
+                    restarts += 1
+                    new = await self.spawn("agent", ch.robot, _cmd(*agent_args(ch.robot, resume, epoch, ch.t)),
+                                           logs / f"{ch.robot}.restart{restarts}.log")
+                    new.resumed = resume is not None
+                    prepared[id(ch)] = new
+                    return new
 
                 def current(robot: str) -> Child | None:
                     mine = [a for a in agents if a.name == robot]
@@ -284,17 +311,11 @@ class Launcher:
                     pid = child.pid if child is not None else None
                     sched = f"at_s={ch.t:g}"
                     if ch.kind == "restart":
-                        resume = None
-                        if ch.state == "resume":
-                            last = self.crash_state.get(ch.robot) or {}
-                            if all(isinstance(last.get(k), (int, float)) for k in ("x", "y", "psi", "v", "r", "s")):
-                                resume = {k: float(last[k]) for k in ("x", "y", "psi", "v", "r", "s")}
-                        restarts += 1
-                        new = await self.spawn("agent", ch.robot, _cmd(*agent_args(ch.robot, resume)),
-                                               logs / f"{ch.robot}.restart{restarts}.log")
+                        new = prepared.pop(id(ch), None) or await prepare(ch)
+                        prepared.pop(id(ch), None)
                         agents.append(new)
-                        how = ch.state if resume is not None or ch.state == "fresh" else "fresh (no state to resume)"
-                        rs = f" from t={self.crash_state.get(ch.robot, {}).get('t')}" if resume is not None else ""
+                        how = ch.state if new.resumed or ch.state == "fresh" else "fresh (no state to resume)"
+                        rs = f" from t={self.crash_state.get(ch.robot, {}).get('t')}" if new.resumed else ""
                         fault_event("restart", ch.robot, f"{how}{rs} pid={new.pid} (was {pid}) {sched}")
                         return
                     if child is None or child.proc.returncode is not None:
@@ -321,6 +342,12 @@ class Launcher:
                         agents.append(await self.spawn("agent", robot, _cmd(*agent_args(robot)), logs / f"{robot}.log"))
                     while changes and time.time() >= epoch + changes[0].t / opts.time_scale:
                         await apply(changes.pop(0))
+                    for ch in changes:  # start a restart's process ahead, once the crashed one is dead
+                        if (ch.kind == "restart" and id(ch) not in prepared
+                                and time.time() >= epoch + ch.t / opts.time_scale - RESTART_LEAD_S):
+                            old = current(ch.robot)
+                            if old is None or old.proc.returncode is not None:
+                                await prepare(ch)
                     if changes:
                         self.drain_telemetry()  # the latest state of each robot, for a restart that resumes
                     if time.monotonic() - last_announce > 0.25:
