@@ -14,10 +14,11 @@ settings from [faults.agent]: liveliness changes reach `RobotNode.set_alive`
 neighbour_readmitted changes are published as events.  Node faults (crash,
 pause, restart) are the launcher's business: real signals, new processes.
 
-A loop that finds itself more than RESYNC_GAP_S of simulated time behind (the
-process was stopped with SIGSTOP, or descheduled that long) does not replay the
-ticks it missed: it goes on from the current tick with the state it had, as a
-paused robot of the simulated network does, and logs a `resync` event.
+A process that was stopped (SIGSTOP, then SIGCONT: a pause) does not replay the
+ticks it missed: on SIGCONT it goes on from the current tick with the state it
+had, as a paused robot of the simulated network does, and logs a `resync`
+event.  A loop that is merely behind (descheduled, starved of CPU) still runs
+every tick, catching up.
 """
 
 from __future__ import annotations
@@ -46,7 +47,6 @@ from sim.scenario import Scenario
 
 PARENT_ENV = "PATHSYNC_PARENT_PID"
 RESUME_KEYS = ("x", "y", "psi", "v", "r", "s")  # the state rows [X, Y, psiB, v, r, s], as in telemetry
-RESYNC_GAP_S = 1.0  # simulated seconds behind after which the loop skips to the current tick
 
 
 def die_with_parent() -> None:
@@ -74,6 +74,7 @@ class AgentOptions:
     wait_neighbours_s: float = 30.0  # wall seconds to wait for the neighbours before starting
     compensate_delay: bool = False
     resume_state: dict[str, float] | None = None  # a restart with state "resume": start from this state
+    resume_file: str | None = None  # ... or from the state in this file, read at start_at_s
     start_at_s: float | None = None  # a process started ahead of its restart: appear only at this time
 
 
@@ -91,6 +92,8 @@ class AgentProcess:
         self.alive: set[str] = set()
         self.neighbours_ready = asyncio.Event()
         self.stop = asyncio.Event()
+        self.continued = False  # SIGCONT arrived: the process was stopped
+        self.resumed = opts.resume_state is not None
         rate = opts.publish_rate_hz
         every = max(1, round(1.0 / (rate * sc.dt_s)))
         self.schedule: FaultSchedule | None = schedule_of(sc)
@@ -159,6 +162,20 @@ class AgentProcess:
     def _node_event(self, t: float, kind: str, robot: str, detail: str) -> None:
         self._emit(t, kind, robot, detail)  # neighbour_dropped / neighbour_readmitted
 
+    def _read_resume_file(self, path: str) -> bool:
+        import json
+
+        try:
+            st = json.loads(open(path).read())
+            self.node.state = np.array([float(st[k]) for k in RESUME_KEYS])
+            return True
+        except (OSError, ValueError, KeyError, TypeError) as exc:
+            print(f"agent {self.opts.robot}: no state to resume in {path} ({exc}): starting fresh", file=sys.stderr)
+            return False
+
+    def on_continued(self) -> None:
+        self.continued = True
+
     def poll(self) -> None:
         """The s messages of this tick: the transport's, then through the link faults if any."""
         assert self.transport is not None
@@ -174,6 +191,8 @@ class AgentProcess:
             await self._until_stop(self.clock.sleep_until(self.opts.start_at_s))
             if self.stop.is_set():
                 return 0
+        if self.opts.resume_file is not None:
+            self.resumed = self._read_resume_file(self.opts.resume_file)
         self.transport = ZenohTransport(session, self.sc.fleet, self.opts.robot, list(self.node.neighbours), loop,
                                         self.links if self.links is not None else self)
         if not self.node.neighbours:
@@ -195,7 +214,7 @@ class AgentProcess:
         duration = self.opts.duration_s if self.opts.duration_s is not None else self.sc.duration_s
         n_end = int(round(duration / dt))
         n = max(0, math.ceil(self.clock.now_s() / dt - 1e-9))
-        self.event("start", self.opts.robot, f"tick {n}" + (" resume" if self.opts.resume_state else ""))
+        self.event("start", self.opts.robot, f"tick {n}" + (" resume" if self.resumed else ""))
         parent = int(os.environ.get(PARENT_ENV, "0") or 0)
         while n <= n_end and not self.stop.is_set():
             t = n * dt
@@ -203,13 +222,14 @@ class AgentProcess:
             late = self.clock.now_s() - t
             if late > dt:
                 self.node.count.deadline_misses += 1
-            if late > RESYNC_GAP_S:  # stopped (SIGSTOP) or starved: go on from now, with the state held
+            if self.continued and late > dt:  # it was stopped: go on from now, with the state it held
                 skip_to = max(n, math.ceil(self.clock.now_s() / dt - 1e-9))
                 self.event("resync", self.opts.robot, f"tick {n} -> {skip_to}: {late:.3f} s behind")
                 n = skip_to
                 if n > n_end:
                     break
                 t = n * dt
+            self.continued = False
             self.poll()
             self.node.step(n)
             n += 1
@@ -246,6 +266,7 @@ def run_agent(sc: Scenario, opts: AgentOptions) -> int:
         loop = asyncio.get_running_loop()
         for sig in (signal.SIGTERM, signal.SIGINT):
             loop.add_signal_handler(sig, agent.stop.set)
+        loop.add_signal_handler(signal.SIGCONT, agent.on_continued)
         with zenoh.open(conf) as session:
             return await agent.run(session)
 

@@ -98,8 +98,10 @@ def cmd_agent(args: argparse.Namespace) -> int:
         except ValueError:
             raise InputError([Problem("--epoch", "", f"expected Unix seconds, 'now' or 'announce', got {args.epoch!r}")]) from None
     connect = tuple(args.connect) if args.connect else (() if mode == "peer" else (DEFAULT_ROUTER,))
-    resume = None
-    if args.resume_state is not None:
+    resume = resume_file = None
+    if args.resume_state is not None and args.resume_state.startswith("@"):
+        resume_file = args.resume_state[1:]
+    elif args.resume_state is not None:
         import json
 
         from agent.process import RESUME_KEYS
@@ -115,7 +117,7 @@ def cmd_agent(args: argparse.Namespace) -> int:
                                       + ", ".join(RESUME_KEYS))])
     opts = AgentOptions(robot=args.robot, mode=mode, connect=connect, listen=tuple(args.listen or ()),
                         time_scale=args.time_scale, epoch_unix=epoch, duration_s=args.duration,
-                        compensate_delay=args.compensate_delay, resume_state=resume,
+                        compensate_delay=args.compensate_delay, resume_state=resume, resume_file=resume_file,
                         start_at_s=args.start_at,
                         **({"publish_rate_hz": args.publish_rate} if args.publish_rate else {}))
     return run_agent(sc, opts)
@@ -217,7 +219,7 @@ def build_parser() -> argparse.ArgumentParser:
     a.add_argument("--compensate-delay", action="store_true",
                    help="predict each neighbour's s forward from its timestamp at the nominal rate")
     a.add_argument("--resume-state", metavar="JSON", help="start from this state (a restart that resumes): "
-                   '{"x", "y", "psi", "v", "r", "s"} as in telemetry')
+                   '{"x", "y", "psi", "v", "r", "s"} as in telemetry, or @FILE holding it, read at the start')
     a.add_argument("--start-at", type=float, metavar="T", help="stay off the wire until simulated time T "
                    "(a restarted process started ahead of time; needs --epoch)")
     a.set_defaults(func=cmd_agent)

@@ -10,12 +10,13 @@ is SIGKILLed: each sets PR_SET_PDEATHSIG at start and checks its parent.
 Node faults of the scenario's [faults] table (agent.faults) are real signals to
 real processes, each at its wall time epoch + t / K: a crash is SIGKILL of the
 robot's agent process, a pause SIGSTOP and, at the window's end, SIGCONT, and a
-restart a new agent process for that robot (started up to RESTART_LEAD_S
-ahead, once the old one is dead, and kept off the wire until the restart time
-with --start-at, so that interpreter and session start-up do not delay it; `fresh`: from its initial state at
+restart a new agent process for that robot (started RESTART_LEAD_S of wall time
+ahead, and kept off the wire, with no liveliness token and no subscription,
+until the restart time with --start-at, so that interpreter and session
+start-up do not delay it; `fresh`: from its initial state at
 the current tick, as a late joiner; `resume`: from the state of the last
-telemetry sample the launcher's monitor received before the crash, passed with
---resume-state).  Each is published as an event (by "launcher") and kept in the
+telemetry sample the launcher's monitor received before the crash, written at
+the crash to a file the new process reads at its start: --resume-state @FILE).  Each is published as an event (by "launcher") and kept in the
 run's events.csv; meta.json records the seed, the [faults] table and every
 process, restarted ones with their own PID.
 """
@@ -233,7 +234,7 @@ class Launcher:
                 epoch_pub = session.declare_publisher(epoch_key(sc.fleet))
                 events_pub = session.declare_publisher(events_key(sc.fleet))
 
-                def agent_args(robot: str, resume: dict[str, Any] | None = None, known_epoch: float | None = None,
+                def agent_args(robot: str, resume: str | None = None, known_epoch: float | None = None,
                                start_at: float | None = None) -> list[str]:
                     # a restarted process is told the epoch at once: waiting for the next announcement
                     # would delay its start by up to 0.25 s of wall time (2.5 s simulated at K = 10)
@@ -241,7 +242,7 @@ class Launcher:
                             "--epoch", "announce" if known_epoch is None else repr(known_epoch),
                             "--duration", repr(duration)]
                     if resume is not None:
-                        args += ["--resume-state", json.dumps(resume)]
+                        args += ["--resume-state", resume]
                     if start_at is not None:
                         args += ["--start-at", repr(start_at)]
                     if opts.publish_rate_hz:
@@ -279,21 +280,29 @@ class Launcher:
                 changes = list(self.schedule.node_changes()) if self.schedule is not None else []
                 changes = [c for c in changes if c.t <= duration]
                 restarts = 0
-                prepared: dict[int, Child] = {}  # id of a restart change -> its process, started ahead
+                prepared: dict[int, tuple[Child, Path | None]] = {}  # restart change -> its process, state file
 
-                async def prepare(ch) -> Child:
+                def write_state(robot: str, path: Path) -> bool:
+                    """The crashed state for a restart that resumes: the agent reads it at its start time."""
+                    last = self.crash_state.get(robot) or {}
+                    if not all(isinstance(last.get(k), (int, float)) for k in ("x", "y", "psi", "v", "r", "s")):
+                        return False
+                    tmp = path.with_suffix(".tmp")
+                    tmp.write_text(json.dumps({k: float(last[k]) for k in ("x", "y", "psi", "v", "r", "s", "t")}))
+                    os.replace(tmp, path)
+                    return True
+
+                async def prepare(ch) -> None:
+                    """Start the restart's process ahead of time; it stays off the wire until ch.t."""
                     nonlocal restarts
-                    resume = None
-                    if ch.state == "resume":
-                        last = self.crash_state.get(ch.robot) or {}
-                        if all(isinstance(last.get(k), (int, float)) for k in ("x", "y", "psi", "v", "r", "s")):
-                            resume = {k: float(last[k]) for k in ("x", "y", "psi", "v", "r", "s")}
                     restarts += 1
+                    state_file = logs / f"{ch.robot}.restart{restarts}.state.json" if ch.state == "resume" else None
+                    if state_file is not None:
+                        write_state(ch.robot, state_file)  # if it has crashed already; else at the crash
+                    resume = f"@{state_file}" if state_file is not None else None
                     new = await self.spawn("agent", ch.robot, _cmd(*agent_args(ch.robot, resume, epoch, ch.t)),
                                            logs / f"{ch.robot}.restart{restarts}.log")
-                    new.resumed = resume is not None
-                    prepared[id(ch)] = new
-                    return new
+                    prepared[id(ch)] = (new, state_file)
 
                 def current(robot: str) -> Child | None:
                     mine = [a for a in agents if a.name == robot]
@@ -311,8 +320,10 @@ class Launcher:
                     pid = child.pid if child is not None else None
                     sched = f"at_s={ch.t:g}"
                     if ch.kind == "restart":
-                        new = prepared.pop(id(ch), None) or await prepare(ch)
-                        prepared.pop(id(ch), None)
+                        if id(ch) not in prepared:
+                            await prepare(ch)
+                        new, state_file = prepared.pop(id(ch))
+                        new.resumed = state_file is not None and state_file.exists()
                         agents.append(new)
                         how = ch.state if new.resumed or ch.state == "fresh" else "fresh (no state to resume)"
                         rs = f" from t={self.crash_state.get(ch.robot, {}).get('t')}" if new.resumed else ""
@@ -326,6 +337,9 @@ class Launcher:
                         if ch.robot in self.latest:
                             self.crash_state[ch.robot] = dict(self.latest[ch.robot])
                         os.kill(pid, signal.SIGKILL)
+                        for other, (proc, state_file) in list(prepared.items()):
+                            if proc.name == ch.robot and state_file is not None:
+                                write_state(ch.robot, state_file)
                         fault_event("crash", ch.robot, f"SIGKILL pid={pid} {sched}")
                     elif ch.kind == "pause":
                         os.kill(pid, signal.SIGSTOP)
@@ -342,12 +356,10 @@ class Launcher:
                         agents.append(await self.spawn("agent", robot, _cmd(*agent_args(robot)), logs / f"{robot}.log"))
                     while changes and time.time() >= epoch + changes[0].t / opts.time_scale:
                         await apply(changes.pop(0))
-                    for ch in changes:  # start a restart's process ahead, once the crashed one is dead
+                    for ch in changes:  # start a restart's process ahead (Python and Zenoh take a while)
                         if (ch.kind == "restart" and id(ch) not in prepared
                                 and time.time() >= epoch + ch.t / opts.time_scale - RESTART_LEAD_S):
-                            old = current(ch.robot)
-                            if old is None or old.proc.returncode is not None:
-                                await prepare(ch)
+                            await prepare(ch)
                     if changes:
                         self.drain_telemetry()  # the latest state of each robot, for a restart that resumes
                     if time.monotonic() - last_announce > 0.25:

@@ -150,6 +150,27 @@ def test_restart_rejoins_and_fleet_resynchronises(procs, tmp_path):
     assert_synchronised(st, ROBOTS)
 
 
+def test_restart_resume_starts_from_the_crashed_state(procs, tmp_path):
+    sc = copy_scenario(tmp_path, "restart.toml", "resume", {'state = "fresh"': 'state = "resume"'})
+    out = tmp_path / "resume"
+    code, output = run_up(procs, str(sc), out, "--no-compare")
+    assert code == 0, output
+    ev = events(out)
+    restart = next(e for e in ev if e[1] == "restart")
+    assert restart[3].startswith("resume from t=")
+    rec = read_recording(out / "recording.mcap")
+    r3 = rec.telemetry["r3"]
+    before = [m for m in r3 if m["t"] <= 10.5][-1]
+    after = next(m for m in r3 if m["t"] > 15.0)
+    print(f"resume: r3 s = {before['s']:.3f} at t = {before['t']:.1f} (crash), "
+          f"s = {after['s']:.3f} at t = {after['t']:.1f} (first sample after the restart)")
+    assert abs(after["s"] - before["s"]) < 1.0  # not from s0 = 0
+    assert abs(after["x"] - before["x"]) < 1.0 and abs(after["y"] - before["y"]) < 1.0
+    st = end_state(rec.timeseries(ROBOTS), ROBOTS)
+    print(f"resume: fleet at the end {st}")
+    assert_synchronised(st, ROBOTS)
+
+
 def test_pause_others_carry_on_and_paused_robot_recovers(procs, tmp_path):
     out = tmp_path / "pause"
     code, output = run_up(procs, "scenarios/faults/pause.toml", out)
@@ -182,6 +203,24 @@ def test_pause_others_carry_on_and_paused_robot_recovers(procs, tmp_path):
     assert_synchronised(st, ROBOTS)
 
 
+def copy_scenario(tmp_path: Path, name: str, new_name: str, replace: dict[str, str], faults: str | None = None) -> Path:
+    """scenarios/faults/NAME as NEW_NAME in tmp_path (own fleet key, topology by absolute path)."""
+    text = (REPO / "scenarios/faults" / name).read_text()
+    if faults is not None:
+        text = text.split("# -- faults")[0] + faults
+    text = text.replace('topology = "../topologies/ring4.toml"',
+                        f'topology = "{(REPO / "scenarios/topologies/ring4.toml").as_posix()}"')
+    old = name.removesuffix(".toml")
+    text = text.replace(f'fleet = "faults-{old}"', f'fleet = "faults-{new_name}"')
+    text = text.replace(f'name = "faults-{old}"', f'name = "faults-{new_name}"')
+    for a, b in replace.items():
+        assert a in text, a
+        text = text.replace(a, b)
+    out = tmp_path / f"{new_name}.toml"
+    out.write_text(text)
+    return out
+
+
 CUT_FAULTS = """
 # -- faults --
 [[faults.cut]]
@@ -190,14 +229,7 @@ link = "r1->r2"            # one direction only: r2 never hears r1, r1 still hea
 
 
 def test_one_way_cut_reaches_one_neighbour_and_not_the_other(procs, tmp_path):
-    text = (REPO / "scenarios/faults/loss.toml").read_text()
-    body = text.split("# -- faults")[0]
-    body = body.replace('topology = "../topologies/ring4.toml"',
-                        f'topology = "{(REPO / "scenarios/topologies/ring4.toml").as_posix()}"')
-    body = body.replace('fleet = "faults-loss"', 'fleet = "faults-cut1"').replace('name = "faults-loss"',
-                                                                                'name = "faults-cut1"')
-    sc = tmp_path / "cut1.toml"
-    sc.write_text(body + CUT_FAULTS)
+    sc = copy_scenario(tmp_path, "loss.toml", "cut1", {}, faults=CUT_FAULTS)
     out = tmp_path / "cut"
     code, output = run_up(procs, str(sc), out, "--duration", "20", "--no-compare")
     assert code == 0, output
