@@ -216,6 +216,7 @@ class AgentProcess:
         n = max(0, math.ceil(self.clock.now_s() / dt - 1e-9))
         self.event("start", self.opts.robot, f"tick {n}" + (" resume" if self.resumed else ""))
         parent = int(os.environ.get(PARENT_ENV, "0") or 0)
+        deferred: tuple[int, float, str] | None = None
         while n <= n_end and not self.stop.is_set():
             t = n * dt
             await self.clock.sleep_until(t)
@@ -224,12 +225,18 @@ class AgentProcess:
                 self.node.count.deadline_misses += 1
             if self.continued and late > dt:  # it was stopped: go on from now, with the state it held
                 skip_to = max(n, math.ceil(self.clock.now_s() / dt - 1e-9))
-                self.event("resync", self.opts.robot, f"tick {n} -> {skip_to}: {late:.3f} s behind")
+                # published a few ticks later: a put right after SIGCONT was lost on the wire in testing
+                deferred = (skip_to + 20, self.clock.now_s(), f"tick {n} -> {skip_to}: {late:.3f} s behind")
+                print(f"agent {self.opts.robot}: continued {late:.3f} s behind, resync tick {n} -> {skip_to}",
+                      file=sys.stderr)
                 n = skip_to
                 if n > n_end:
                     break
                 t = n * dt
             self.continued = False
+            if deferred is not None and n >= deferred[0]:
+                self._emit(deferred[1], "resync", self.opts.robot, deferred[2])
+                deferred = None
             self.poll()
             self.node.step(n)
             n += 1

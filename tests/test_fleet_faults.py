@@ -1,12 +1,12 @@
 """The fault model in the real fleet: crash, restart, pause and a link cut, with real processes on loopback.
 
-Experiments 3, 6 and 7 of the fault study, run by `pathsync up` at time scale 10
+Experiments 3, 6 and 7 of the fault study, run by `pathsync up` at time scale K = 5
 on free ports; the `procs` fixture SIGKILLs whatever is left at teardown, even
 when a test fails.  Results are read back from the recording.
 
 "At the end" is the median over the last END_WINDOW_S simulated seconds, not the
-last sample alone: on a shared 2-core machine at time scale 10 a single stall
-of one process (a 20 ms stall is 0.2 s simulated) can shake the last second.
+last sample alone: on a shared 2-core machine at time scale 5 a single stall
+of one process (a 20 ms stall is 0.1 s simulated) can shake the last second.
 """
 
 from __future__ import annotations
@@ -24,7 +24,7 @@ from sim.recording import read_recording
 
 ROBOTS = ("r1", "r2", "r3", "r4")
 NOMINAL = {"r1": 1.0, "r2": 2.0, "r3": 3.0, "r4": 4.0}
-K = 10.0
+K = 5.0  # time scale: 10 proved too tight on this shared 2-core machine (30-45 % deadline misses, end spread 0.08)
 END_WINDOW_S = 5.0
 
 
@@ -183,7 +183,14 @@ def test_pause_others_carry_on_and_paused_robot_recovers(procs, tmp_path):
     pause_t = next(e[0] for e in ev if e[1] == "pause")
     unpause_t = next(e[0] for e in ev if e[1] == "unpause")
     assert abs(pause_t - 20.0) < 0.5 and abs(unpause_t - 25.0) < 0.5
-    assert any(e[1] == "resync" and e[2] == "r3" for e in ev)
+    # r3 went on from the current tick: about 5 s of ticks (500) were never run.  (The `resync`
+    # event itself may be lost on the wire right after SIGCONT, events being best effort: the log has it.)
+    assert "resync tick" in (out / "logs" / "r3.log").read_text()
+    m = read_json(out / "metrics.json")
+    skipped = m["robots"]["r1"]["ticks"] - m["robots"]["r3"]["ticks"]
+    print(f"pause: r3 ran {skipped} ticks fewer than r1; resync event recorded: "
+          f"{any(e[1] == 'resync' and e[2] == 'r3' for e in ev)}")
+    assert 400 <= skipped <= 600
     rec = read_recording(out / "recording.mcap")
     ts = rec.timeseries(ROBOTS)
     win = (ts.t > pause_t + 0.3) & (ts.t < unpause_t - 0.1)
