@@ -10,15 +10,17 @@ is SIGKILLed: each sets PR_SET_PDEATHSIG at start and checks its parent.
 Node faults of the scenario's [faults] table (agent.faults) are real signals to
 real processes, each at its wall time epoch + t / K: a crash is SIGKILL of the
 robot's agent process, a pause SIGSTOP and, at the window's end, SIGCONT, and a
-restart a new agent process for that robot (started RESTART_LEAD_S of wall time
-ahead, and kept off the wire, with no liveliness token and no subscription,
-until the restart time with --start-at, so that interpreter and session
-start-up do not delay it; `fresh`: from its initial state at
-the current tick, as a late joiner; `resume`: from the state of the last
-telemetry sample the launcher's monitor received before the crash, written at
-the crash to a file the new process reads at its start: --resume-state @FILE).  Each is published as an event (by "launcher") and kept in the
-run's events.csv; meta.json records the seed, the [faults] table and every
-process, restarted ones with their own PID.
+restart a new agent process for that robot.  The new process is started
+RESTART_LEAD_S of wall time ahead (in peer mode, not before the old one is dead:
+it takes over the robot's port) and stays off the wire, with no liveliness
+token and no subscription, until the restart time (--start-at), so that
+interpreter and session start-up do not delay it.  `fresh` starts from the
+initial state at the current tick, as a late joiner; `resume` from the state of
+the last telemetry sample the launcher's monitor received before the crash,
+written at the crash to a file the new process reads at its start
+(--resume-state @FILE).  Each node fault is published as an event (by
+"launcher") and kept in the run's events.csv; meta.json records the seed, the
+[faults] table and every process, restarted ones with their own PID.
 """
 
 from __future__ import annotations
@@ -359,7 +361,11 @@ class Launcher:
                     for ch in changes:  # start a restart's process ahead (Python and Zenoh take a while)
                         if (ch.kind == "restart" and id(ch) not in prepared
                                 and time.time() >= epoch + ch.t / opts.time_scale - RESTART_LEAD_S):
-                            await prepare(ch)
+                            old = current(ch.robot)
+                            # in peer mode the new process listens on the robot's own port: not before
+                            # the old one has released it
+                            if not peer or old is None or old.proc.returncode is not None:
+                                await prepare(ch)
                     if changes:
                         self.drain_telemetry()  # the latest state of each robot, for a restart that resumes
                     if time.monotonic() - last_announce > 0.25:
