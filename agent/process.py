@@ -5,6 +5,20 @@ liveliness token, publishes its s and telemetry, subscribes to exactly its
 neighbours' s keys, and runs its control loop against an injected clock from
 the shared start epoch.  It exits when its duration is over, on SIGTERM or
 SIGINT, or when the launcher that started it dies.
+
+With a [faults] table in the scenario (agent.faults), the link faults are
+applied on this robot's receive path by `agent.faultylink.FaultyLinks`, per
+directed link neighbour -> me, and the node's failure handling takes its
+settings from [faults.agent]: liveliness changes reach `RobotNode.set_alive`
+(unless `liveliness = false`), and the node's neighbour_dropped /
+neighbour_readmitted changes are published as events.  Node faults (crash,
+pause, restart) are the launcher's business: real signals, new processes.
+
+A process that was stopped (SIGSTOP, then SIGCONT: a pause) does not replay the
+ticks it missed: on SIGCONT it goes on from the current tick with the state it
+had, as a paused robot of the simulated network does, and logs a `resync`
+event.  A loop that is merely behind (descheduled, starved of CPU) still runs
+every tick, catching up.
 """
 
 from __future__ import annotations
@@ -20,7 +34,11 @@ from typing import Callable
 
 import msgpack
 
+import numpy as np
+
 from agent.clock import Clock, ScaledWallClock
+from agent.faults import FaultSchedule
+from agent.faultylink import FaultyLinks, schedule_of
 from agent.messages import Drop
 from agent.node import NodeOptions, RobotNode
 from agent.transport import ZenohTransport
@@ -29,6 +47,7 @@ from sim.scenario import Scenario
 
 PARENT_ENV = "PATHSYNC_PARENT_PID"
 CATCH_UP_S = 0.5  # simulated seconds
+RESUME_KEYS = ("x", "y", "psi", "v", "r", "s")  # the state rows [X, Y, psiB, v, r, s], as in telemetry
 
 
 def die_with_parent() -> None:
@@ -55,6 +74,9 @@ class AgentOptions:
     publish_rate_hz: float = 50.0  # s messages per simulated second (at most one per control step)
     wait_neighbours_s: float = 30.0  # wall seconds to wait for the neighbours before starting
     compensate_delay: bool = False
+    resume_state: dict[str, float] | None = None  # a restart with state "resume": start from this state
+    resume_file: str | None = None  # ... or from the state in this file, read at start_at_s
+    start_at_s: float | None = None  # a process started ahead of its restart: appear only at this time
 
 
 class AgentProcess:
@@ -71,11 +93,27 @@ class AgentProcess:
         self.alive: set[str] = set()
         self.neighbours_ready = asyncio.Event()
         self.stop = asyncio.Event()
+        self.continued = False  # SIGCONT arrived: the process was stopped
+        self.resumed = opts.resume_state is not None
         rate = opts.publish_rate_hz
         every = max(1, round(1.0 / (rate * sc.dt_s)))
-        self.node = RobotNode(sc, opts.robot, self._publish_s, self._publish_telemetry,
-                              NodeOptions(publish_every=every, telemetry_every=sc.record_every,
-                                          compensate_delay=opts.compensate_delay))
+        self.schedule: FaultSchedule | None = schedule_of(sc)
+        a = self.schedule.agent if self.schedule is not None else None
+        # with a [faults] table, its [faults.agent] settings (their defaults if it is absent), as
+        # sim.netsim does; without one, the paper's law (no failure detection)
+        node_opts = NodeOptions(publish_every=every, telemetry_every=sc.record_every,
+                                compensate_delay=opts.compensate_delay or bool(a and a.compensate_delay),
+                                **({"detect_failures": a.detect_failures, "stale_timeout_s": a.stale_timeout_s}
+                                   if a is not None else {}))
+        self.use_liveliness = a.liveliness if a is not None else True
+        self.node = RobotNode(sc, opts.robot, self._publish_s, self._publish_telemetry, node_opts,
+                              on_event=self._node_event)
+        if opts.resume_state is not None:
+            self.node.state = np.array([float(opts.resume_state[k]) for k in RESUME_KEYS])
+        self.links: FaultyLinks | None = None
+        if self.schedule is not None and self.schedule.has_link_faults:
+            self.links = FaultyLinks(self, self.schedule, sc.seed, opts.robot, list(self.node.neighbours),
+                                     lambda: None if self.clock is None else self.clock.now_s(), self._emit)
         self.transport: ZenohTransport | None = None
 
     def _publish_s(self, payload: bytes) -> None:
@@ -109,16 +147,55 @@ class AgentProcess:
         (self.alive.add if alive else self.alive.discard)(robot)
         if self.alive >= set(self.node.neighbours):
             self.neighbours_ready.set()
+        if self.use_liveliness:
+            self.node.set_alive(robot, alive, self.clock.now_s() if self.clock is not None else 0.0)
         self.event("alive" if alive else "lost", robot)
 
     def event(self, kind: str, robot: str, detail: str = "") -> None:
+        if self.clock is not None:
+            self._emit(self.clock.now_s(), kind, robot, detail)
+
+    def _emit(self, t: float, kind: str, robot: str, detail: str) -> None:
         if self.transport is not None and self.clock is not None:
-            self.transport.publish_event(msgpack.packb({"t": self.clock.now_s(), "kind": kind, "robot": robot,
+            self.transport.publish_event(msgpack.packb({"t": t, "kind": kind, "robot": robot,
                                                         "detail": detail, "by": self.opts.robot}))
+
+    def _node_event(self, t: float, kind: str, robot: str, detail: str) -> None:
+        self._emit(t, kind, robot, detail)  # neighbour_dropped / neighbour_readmitted
+
+    def _read_resume_file(self, path: str) -> bool:
+        import json
+
+        try:
+            st = json.loads(open(path).read())
+            self.node.state = np.array([float(st[k]) for k in RESUME_KEYS])
+            return True
+        except (OSError, ValueError, KeyError, TypeError) as exc:
+            print(f"agent {self.opts.robot}: no state to resume in {path} ({exc}): starting fresh", file=sys.stderr)
+            return False
+
+    def on_continued(self) -> None:
+        self.continued = True
+
+    def poll(self) -> None:
+        """The s messages of this tick: the transport's, then through the link faults if any."""
+        assert self.transport is not None
+        self.transport.poll()
+        if self.links is not None:
+            self.links.deliver_due()
 
     async def run(self, session) -> int:
         loop = asyncio.get_running_loop()
-        self.transport = ZenohTransport(session, self.sc.fleet, self.opts.robot, list(self.node.neighbours), loop, self)
+        if self.opts.start_at_s is not None and self.clock is not None:
+            # started ahead of time (a restart, so that Python and Zenoh are up by then): no token, no
+            # subscription, nothing on the wire before start_at_s
+            await self._until_stop(self.clock.sleep_until(self.opts.start_at_s))
+            if self.stop.is_set():
+                return 0
+        if self.opts.resume_file is not None:
+            self.resumed = self._read_resume_file(self.opts.resume_file)
+        self.transport = ZenohTransport(session, self.sc.fleet, self.opts.robot, list(self.node.neighbours), loop,
+                                        self.links if self.links is not None else self)
         if not self.node.neighbours:
             self.neighbours_ready.set()
         # until the epoch is known and has come, and until every neighbour is up, the robot waits
@@ -138,21 +215,40 @@ class AgentProcess:
         duration = self.opts.duration_s if self.opts.duration_s is not None else self.sc.duration_s
         n_end = int(round(duration / dt))
         # a robot a little late for the epoch runs the ticks it missed; one started well after it
-        # (a late joiner, a restart) begins at the current tick from its initial state
+        # (a late joiner, a restart) begins at the current tick, from its initial or resumed state
         now = self.clock.now_s()
         n = 0 if now < CATCH_UP_S else math.floor(now / dt)
-        self.event("start", self.opts.robot, f"tick {n}")
+        self.event("start", self.opts.robot, f"tick {n}" + (" resume" if self.resumed else ""))
         parent = int(os.environ.get(PARENT_ENV, "0") or 0)
+        deferred: tuple[int, float, str] | None = None
         while n <= n_end and not self.stop.is_set():
             t = n * dt
             await self.clock.sleep_until(t)
-            if self.clock.now_s() - t > dt:
+            late = self.clock.now_s() - t
+            if late > dt:
                 self.node.count.deadline_misses += 1
-            self.transport.poll()
+            if self.continued and late > dt:  # it was stopped: go on from now, with the state it held
+                skip_to = max(n, math.ceil(self.clock.now_s() / dt - 1e-9))
+                # published a few ticks later: a put right after SIGCONT was lost on the wire in testing
+                deferred = (skip_to + 20, self.clock.now_s(), f"tick {n} -> {skip_to}: {late:.3f} s behind")
+                print(f"agent {self.opts.robot}: continued {late:.3f} s behind, resync tick {n} -> {skip_to}",
+                      file=sys.stderr)
+                n = skip_to
+                if n > n_end:
+                    break
+                t = n * dt
+            self.continued = False
+            if deferred is not None and n >= deferred[0]:
+                self._emit(deferred[1], "resync", self.opts.robot, deferred[2])
+                deferred = None
+            self.poll()
             self.node.step(n)
             n += 1
             if parent and n % 100 == 0 and os.getppid() != parent:
                 break
+        if self.links is not None:
+            self.links.close()
+            self.event("link_faults", self.opts.robot, " ".join(f"{k}={v}" for k, v in self.links.counts.items()))
         self.event("stop", self.opts.robot, f"tick {n}")
         await asyncio.sleep(0.1)  # let the last samples leave before the session closes
         self.transport.close()
@@ -181,6 +277,7 @@ def run_agent(sc: Scenario, opts: AgentOptions) -> int:
         loop = asyncio.get_running_loop()
         for sig in (signal.SIGTERM, signal.SIGINT):
             loop.add_signal_handler(sig, agent.stop.set)
+        loop.add_signal_handler(signal.SIGCONT, agent.on_continued)
         with zenoh.open(conf) as session:
             return await agent.run(session)
 
