@@ -15,6 +15,10 @@ An s message is a msgpack map with exactly four fields:
 id is the sender (it must match the key), seq increases strictly (it is the
 sender's control-tick index, so it keeps increasing across restarts), s is the
 path parameter (m) and t the sender's simulated time (s) when it was sent.
+
+`decode_s` makes the checks one message allows (size, msgpack, fields, types,
+finite values, sender); `agent.node.RobotNode.receive` adds those that need
+what came before (future time stamps, replays, jumps, strangers).
 """
 
 from __future__ import annotations
@@ -81,6 +85,7 @@ class Drop(str, Enum):
     SENDER_MISMATCH = "sender_mismatch"
     REPLAY = "replay"
     JUMP = "jump"
+    FUTURE = "future"
     NOT_NEIGHBOUR = "not_neighbour"
 
 

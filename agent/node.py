@@ -34,6 +34,11 @@ from sim.scenario import Scenario
 
 S_RATE_FACTOR = 4.0  # |s-dot| = |k1 x1 + v cos psi1| can exceed vmax in the transient
 S_MARGIN_M = 1.0
+# a message stamped (t, or its tick index seq * dt) further ahead of this robot's time than this is
+# forged: an honest sender's clock is the same epoch's, so it is at most a step ahead.  Without this
+# check one message with a huge seq would make every later genuine message a "replay".
+FUTURE_TOLERANCE_S = 0.5
+DROP_REPORT_S = 1.0  # drops are reported as one event per this much simulated time, not one per message
 
 
 @dataclass(frozen=True)
@@ -97,7 +102,9 @@ class RobotNode:
         self.s_rate_bound = S_RATE_FACTOR * sc.speed.vmax_mps
         self.last_eval: Evaluation | None = None
         self.degree = 0
-        self.on_event = on_event  # (t, kind, this robot, detail): neighbour dropped / re-admitted
+        self.on_event = on_event  # (t, kind, this robot, detail): neighbour dropped / re-admitted, drops
+        self.unreported: Counter = Counter()  # (sender, reason) -> drops not yet reported as an event
+        self.drops_reported_s = -math.inf
 
     # -- receive path --------------------------------------------------------------------------
     def receive(self, sender: str, payload: bytes, now_s: float) -> Drop | None:
@@ -108,6 +115,7 @@ class RobotNode:
             msg = self._check_sequence(nb, msg, now_s)
         if isinstance(msg, Drop):
             self.count.drops[msg.value] += 1
+            self.unreported[(sender, msg.value)] += 1
             return msg
         nb.last = msg
         nb.last_rx_s = now_s
@@ -116,6 +124,8 @@ class RobotNode:
         return None
 
     def _check_sequence(self, nb: Neighbour, msg: SMessage, now_s: float) -> SMessage | Drop:
+        if max(msg.t, msg.seq * self.sc.dt_s) > now_s + FUTURE_TOLERANCE_S:
+            return Drop.FUTURE
         if nb.last is not None and msg.seq <= nb.last.seq:
             return Drop.REPLAY
         # s cannot move faster than the physics allows since the last value we hold
@@ -125,9 +135,24 @@ class RobotNode:
             return Drop.JUMP
         return msg
 
-    def drop(self, reason: Drop) -> None:
-        """Count a message dropped before it reached `receive` (e.g. oversized, seen in a callback)."""
+    def drop(self, reason: Drop, sender: str = "") -> None:
+        """Count a message dropped before it reached `receive` (e.g. oversized, seen by the transport)."""
         self.count.drops[reason.value] += 1
+        self.unreported[(sender, reason.value)] += 1
+
+    def report_drops(self, t: float) -> None:
+        """At most once per DROP_REPORT_S: one `messages_dropped` event with the drops since the last,
+        by sender and reason (a flood of garbage must not become a flood of events)."""
+        if not self.unreported or t - self.drops_reported_s < DROP_REPORT_S:
+            return
+        by_sender: dict[str, list[str]] = {}
+        for (sender, reason), k in sorted(self.unreported.items()):
+            by_sender.setdefault(sender or "?", []).append(f"{reason}={k}")
+        self.unreported.clear()
+        self.drops_reported_s = t
+        if self.on_event is not None:
+            self.on_event(t, "messages_dropped", self.id,
+                          "; ".join(f"{sender}: {' '.join(parts)}" for sender, parts in by_sender.items()))
 
     # -- failure handling (NodeOptions.detect_failures) -------------------------------------------
     def set_alive(self, robot: str, alive: bool, now_s: float) -> None:
@@ -187,6 +212,7 @@ class RobotNode:
         younger by one step, and the bias its age puts on (13) smaller."""
         dt = self.sc.dt_s
         t = n * dt
+        self.report_drops(t)
         degree, nsum = self.neighbour_information(t)
         self.degree = degree
         deg_f = float(degree)

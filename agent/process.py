@@ -141,7 +141,7 @@ class AgentProcess:
             self.epoch_known.set()
 
     def on_oversized(self, sender: str) -> None:
-        self.node.drop(Drop.OVERSIZED)
+        self.node.drop(Drop.OVERSIZED, sender)
 
     def on_alive(self, robot: str, alive: bool) -> None:
         (self.alive.add if alive else self.alive.discard)(robot)

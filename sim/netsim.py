@@ -86,7 +86,7 @@ class _Inbound:
         self.sim.nodes[self.robot].set_alive(robot, alive, self.sim.net.now_s)
 
     def on_oversized(self, sender: str) -> None:
-        self.sim.nodes[self.robot].drop(Drop.OVERSIZED)
+        self.sim.nodes[self.robot].drop(Drop.OVERSIZED, sender)
 
     def on_epoch(self, payload: bytes) -> None:
         pass

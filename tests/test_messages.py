@@ -101,3 +101,60 @@ def test_first_message_is_checked_against_the_scenario_start():
     # r4 starts at s0 = 0: at t = 1 s it cannot be 100 m along
     assert n.receive("r4", SMessage("r4", 100, 100.0, 1.0).encode(), 1.0) is Drop.JUMP
     assert n.receive("r4", SMessage("r4", 100, 20.0, 1.0).encode(), 1.0) is None
+
+
+def test_forged_future_messages_are_dropped_and_do_not_lock_out_the_sender():
+    n = node()
+    # seq 10**9 would make every genuine message after it a replay, if it were accepted
+    assert n.receive("r2", SMessage("r2", 10**9, 0.5, 0.1).encode(), 0.1) is Drop.FUTURE
+    assert n.receive("r2", SMessage("r2", 10, 0.5, 1e6).encode(), 0.1) is Drop.FUTURE
+    # half a second ahead is tolerated (an honest sender is at most a step ahead); more is not
+    assert n.receive("r2", SMessage("r2", 60, 0.5, 0.6).encode(), 0.1) is None
+    assert n.receive("r2", SMessage("r2", 61, 0.5, 0.61).encode(), 0.1) is Drop.FUTURE
+    assert n.receive("r2", SMessage("r2", 62, 0.6, 0.62).encode(), 0.2) is None
+    assert dict(n.count.drops) == {"future": 3}
+
+
+def test_one_stream_drives_every_drop_reason():
+    """Every reason of Drop, each from the message that must cause it, counted once each."""
+    n = node()
+    ok = SMessage("r2", 10, 0.5, 0.1)
+    stream = [
+        ("r2", b"\x00" * (MAX_S_BYTES + 1), Drop.OVERSIZED),
+        ("r2", b"\xc1\xc1", Drop.NOT_MSGPACK),
+        ("r2", pack([1, 2]), Drop.NOT_MAP),
+        ("r2", pack({"id": "r2", "seq": 1, "s": 0.0}), Drop.MISSING_FIELD),
+        ("r2", pack({"id": "r2", "seq": 1, "s": 0.0, "t": 0.0, "x": 1}), Drop.EXTRA_FIELD),
+        ("r2", pack({"id": "r2", "seq": "1", "s": 0.0, "t": 0.0}), Drop.WRONG_TYPE),
+        ("r2", pack({"id": "r2", "seq": 1, "s": math.nan, "t": 0.0}), Drop.NON_FINITE),
+        ("r2", pack({"id": "r3", "seq": 1, "s": 0.0, "t": 0.0}), Drop.SENDER_MISMATCH),
+        ("r2", ok.encode(), None),
+        ("r2", ok.encode(), Drop.REPLAY),
+        ("r2", SMessage("r2", 11, 1e300, 0.11).encode(), Drop.JUMP),
+        ("r2", SMessage("r2", 10**12, 0.5, 0.1).encode(), Drop.FUTURE),
+        ("r3", SMessage("r3", 10, 0.0, 0.1).encode(), Drop.NOT_NEIGHBOUR),
+    ]
+    for sender, payload, want in stream:
+        got = n.drop(Drop.OVERSIZED, sender) if len(payload) > MAX_S_BYTES else n.receive(sender, payload, 0.2)
+        assert got is want or (want is Drop.OVERSIZED and got is None)
+    assert {r for _, _, r in stream if r is not None} == set(Drop)
+    assert dict(n.count.drops) == {r.value: 1 for r in Drop}
+    assert dict(n.count.rx) == {"r2": 1}
+
+
+def test_drops_become_one_event_per_second_by_sender_and_reason():
+    events = []
+    n = RobotNode(load_scenario(PAPER), "r1", lambda b: None, lambda b: None,
+                  on_event=lambda *e: events.append(e))
+    for k in range(300):  # 300 bad messages in the first 3 s: 3 events, not 300
+        n.receive("r2", b"\xc1", k * 0.01)
+        n.receive("r4", pack({"id": "r4", "seq": 1, "s": math.inf, "t": 0.0}), k * 0.01)
+        n.step(k)
+    dropped = [e for e in events if e[1] == "messages_dropped"]
+    assert [e[0] for e in dropped] == pytest.approx([0.0, 1.0, 2.0])
+    assert dropped[0][2:] == ("r1", "r2: not_msgpack=1; r4: non_finite=1")
+    assert dropped[1][3] == "r2: not_msgpack=100; r4: non_finite=100"
+    assert sum(int(d.split("=")[1].split(";")[0]) for *_, d in dropped) == 201  # the last 99 wait
+    n.step(400)
+    assert [e for e in events if e[1] == "messages_dropped"][-1][3] == "r2: not_msgpack=99; r4: non_finite=99"
+    assert dict(n.count.drops) == {"not_msgpack": 300, "non_finite": 300}
