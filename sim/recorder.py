@@ -103,7 +103,10 @@ class Recorder:
     def write(self, topic: str, kind: str, obj: dict[str, Any], log_ns: int, pub_ns: int | None = None) -> None:
         cid = self.channel(topic, kind)
         self.seq[cid] += 1
-        data = json.dumps(_clean(obj), separators=(",", ":"), allow_nan=False).encode()
+        try:  # the common case, well-formed telemetry, in json's C encoder; anything odd is cleaned first
+            data = json.dumps(obj, separators=(",", ":"), allow_nan=False).encode()
+        except (ValueError, TypeError, RecursionError):
+            data = json.dumps(_clean(obj), separators=(",", ":"), allow_nan=False).encode()
         # out-of-range times or sequences would leave the MCAP writer corrupted: clamp them
         pub = log_ns if pub_ns is None else min(max(0, pub_ns), _U63)
         self.w.add_message(channel_id=cid, log_time=log_ns, data=data, publish_time=pub,
