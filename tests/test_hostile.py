@@ -6,7 +6,8 @@ the moment r2's first genuine s message appears until shortly before the end, it
 publishes on r2's key (`pathsync/paper/r2/s`) a round robin of garbage: random
 bytes, every kind of malformed map, wrong types, NaN and ±inf, s = ±1e300,
 forged far-future sequence numbers, stale replays of r2's own earlier messages
-and 1 MiB payloads.  r2's neighbours in the ring are r1 and r3; r4 never
+and 1 MiB payloads; and, now and then, garbage on r2's telemetry key, on the
+events key and on the epoch key.  r2's neighbours in the ring are r1 and r3; r4 never
 subscribes to r2's key.
 
 What must hold: the fleet converges as it does without the attack, no process
@@ -64,6 +65,11 @@ class Attacker:
         self.sent_wire: Counter = Counter()  # what the recorder's stateless decoder must call them
         self.sent_kinds: Counter = Counter()
         self.mine: set[bytes] = set()
+        # and garbage on the keys only the recorder and the launcher read: no robot may care
+        self.side = {k: session.declare_publisher(f"pathsync/paper/{k}",
+                                                  congestion_control=zenoh.CongestionControl.BLOCK)
+                     for k in ("r2/telemetry", "events", "epoch")}
+        self.side_sent: Counter = Counter()
 
     def _on_genuine(self, sample: zenoh.Sample) -> None:
         b = sample.payload.to_bytes()
@@ -114,6 +120,19 @@ class Attacker:
             yield "stale_replay", old.encode(), "replay", None
             if self.sent_kinds["mib"] < self.sent_kinds["random_bytes"] // 20:
                 yield "mib", r.randbytes(MIB), "oversized", "oversized"
+            if self.sent_kinds["random_bytes"] % 10 == 0:
+                self.side_garbage()
+
+    def side_garbage(self) -> None:
+        """Undecodable telemetry and events (the recorder drops them as such), and epoch
+        announcements that no robot may take: the robots have their epoch already."""
+        r = self.rng
+        for key in ("r2/telemetry", "events"):
+            self.side[key].put(r.choice([b"\xc1" + r.randbytes(20), pack([1, 2]), pack("x"),
+                                         b"\x80" * 70_000, r.randbytes(MIB)]))
+            self.side_sent[key] += 1
+        self.side["epoch"].put(r.choice([pack({"epoch": 1e300}), pack({"epoch": "now"}), b"\xc1", pack([0])]))
+        self.side_sent["epoch"] += 1
 
     def run(self, stop_at_t: float, deadline_wall: float) -> None:
         period = 1.0 / RATE_HZ
@@ -197,8 +216,12 @@ def test_fleet_converges_and_accounts_for_a_hostile_flood_on_r2s_key(procs, tmp_
     for r in ("r2", "r4"):
         assert robots[r]["drops"] == {}, (r, robots[r]["drops"])
 
-    # the recorder saw every hostile message on the wire, and classified the stateless ones alike
-    assert dict(rec.dropped) == dict(attacker.sent_wire)
+    # the recorder saw every hostile message on the wire, and classified the stateless ones alike;
+    # the garbage telemetry and events it kept out of the recording, as undecodable
+    print("side garbage:", dict(attacker.side_sent))
+    assert attacker.side_sent["events"] >= 40
+    assert dict(rec.dropped) == {**attacker.sent_wire,
+                                 "undecodable": attacker.side_sent["r2/telemetry"] + attacker.side_sent["events"]}
 
     # drops reached events.csv, at most one event per robot per simulated second
     with open(out / "events.csv") as fh:
