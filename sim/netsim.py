@@ -228,6 +228,9 @@ def run_netsim(sc: Scenario, schedule: FaultSchedule, out: str | os.PathLike[str
     metrics["kind"] = "netsim"
     metrics["events"] = dict(sorted(Counter(e[1] for e in res.events).items()))
     metrics["final_status"] = res.status
+    # what each robot counted, as a fleet run's metrics.json has it (from the robots' telemetry)
+    metrics["robots"] = {r: {"ticks": n.count.ticks, "published": n.count.published, "rx": dict(sorted(n.count.rx.items())),
+                             "drops": dict(sorted(n.count.drops.items()))} for r, n in res.nodes.items()}
     rundir.write_json(d / "metrics.json", metrics)
     rundir.write_json(d / "meta.json", rundir.meta(sc, kind="netsim", steps=res.steps, started_unix=t0,
                                                    wall_time_s=time.time() - t0))

@@ -323,3 +323,25 @@ def test_pause_others_carry_on_and_the_paused_robot_recovers():
     ev = kinds(res.events)
     assert ev["pause"] == 1 and ev["unpause"] == 1
     assert ev["neighbour_dropped"] == 2 and ev["neighbour_readmitted"] == 2
+
+
+def test_metrics_count_each_robots_drops_and_duplicates_become_replays(paper, tmp_path):
+    """Every duplicated message's second copy reaches its receiver as a replay, is dropped, and is
+    counted in that robot's metrics.json entry; the first copy counts as received."""
+    dup = FaultSchedule(duplicates_=(Duplicate(Window(), Links.all(), 0.1),))
+    d, m = run_netsim(paper, dup, tmp_path / "dup", seed=3, duration_s=10.0)
+    with open(d / "events.csv") as fh:
+        rows = [line.rstrip("\n").split(",", 3) for line in fh][1:]
+    dups_to = {r: sum(1 for _, kind, _, detail in rows if kind == "duplicate" and detail.split()[0].endswith(f"->{r}"))
+               for r in NOMINAL}
+    assert min(dups_to.values()) > 100  # about 0.1 * 2 neighbours * 1000 messages
+    late = {r: sum(1 for t, kind, _, detail in rows if kind == "duplicate" and float(t) > 9.98
+                   and detail.split()[0].endswith(f"->{r}")) for r in NOMINAL}
+    for r in NOMINAL:
+        # (a copy duplicated in the last step may not be delivered before the end)
+        assert set(m["robots"][r]["drops"]) == {"replay"}, r
+        assert dups_to[r] - late[r] <= m["robots"][r]["drops"]["replay"] <= dups_to[r], r
+        assert sum(m["robots"][r]["rx"].values()) == 2 * 1000  # every control step from each of 2 neighbours
+    # and the drops are in events.csv once per robot per simulated second, by sender and reason
+    reported = [row for row in rows if row[1] == "messages_dropped"]
+    assert 4 * 8 <= len(reported) <= 4 * 10
