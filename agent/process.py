@@ -48,6 +48,8 @@ from sim.scenario import Scenario
 PARENT_ENV = "PATHSYNC_PARENT_PID"
 CATCH_UP_S = 0.5  # simulated seconds
 RESUME_KEYS = ("x", "y", "psi", "v", "r", "s")  # the state rows [X, Y, psiB, v, r, s], as in telemetry
+LATE_BIN_MS = 0.1  # the histogram of how late the ticks start, in wall milliseconds
+LATE_BINS = 1000  # up to 100 ms; later ticks go to the last bin (and the maximum is kept)
 
 
 def die_with_parent() -> None:
@@ -115,6 +117,21 @@ class AgentProcess:
             self.links = FaultyLinks(self, self.schedule, sc.seed, opts.robot, list(self.node.neighbours),
                                      lambda: None if self.clock is None else self.clock.now_s(), self._emit)
         self.transport: ZenohTransport | None = None
+        # how late each tick started after its due time, wall ms: a histogram and the largest
+        self.late_hist = [0] * (LATE_BINS + 1)
+        self.late_max_ms = 0.0
+
+    def late_percentile_ms(self, q: float) -> float:
+        """The q-quantile (0..1) of tick lateness, wall ms, to the bin's upper edge."""
+        total = sum(self.late_hist)
+        if not total:
+            return 0.0
+        need, acc = q * total, 0
+        for i, c in enumerate(self.late_hist):
+            acc += c
+            if acc >= need:
+                return min((i + 1) * LATE_BIN_MS, self.late_max_ms)
+        return self.late_max_ms
 
     def _publish_s(self, payload: bytes) -> None:
         assert self.transport is not None
@@ -225,8 +242,14 @@ class AgentProcess:
             t = n * dt
             await self.clock.sleep_until(t)
             late = self.clock.now_s() - t
+            # a deadline miss: the tick starts more than one control step after its due time n dt,
+            # i.e. after the next tick was due
             if late > dt:
                 self.node.count.deadline_misses += 1
+            late_ms = 1e3 * max(0.0, late) / self.opts.time_scale
+            self.late_hist[min(LATE_BINS, int(late_ms / LATE_BIN_MS))] += 1
+            if late_ms > self.late_max_ms:
+                self.late_max_ms = late_ms
             if self.continued and late > dt:  # it was stopped: go on from now, with the state it held
                 skip_to = max(n, math.ceil(self.clock.now_s() / dt - 1e-9))
                 # published a few ticks later: a put right after SIGCONT was lost on the wire in testing
@@ -254,7 +277,9 @@ class AgentProcess:
         self.transport.close()
         c = self.node.count
         print(f"agent {self.opts.robot}: stopped at tick {n} after {c.ticks} ticks, {c.deadline_misses} deadline "
-              f"misses, {c.published} s published, received {dict(c.rx)}, dropped {dict(c.drops)}", file=sys.stderr)
+              f"misses, {c.published} s published, received {dict(c.rx)}, dropped {dict(c.drops)}; tick start late_ms "
+              f"p50 {self.late_percentile_ms(0.5):.1f} p99 {self.late_percentile_ms(0.99):.1f} max {self.late_max_ms:.1f}",
+              file=sys.stderr)
         return 0
 
     async def _until_stop(self, aw) -> None:

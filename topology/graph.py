@@ -1,13 +1,20 @@
-"""An undirected communication graph over named robots, and its sparse Laplacian L = D - A."""
+"""An undirected communication graph over named robots, and its sparse Laplacian L = D - A.
+
+Neighbours and connected components come from plain adjacency lists; scipy is imported only
+for the sparse matrices (the simulator's), so that a robot process, which loads a scenario
+and needs only its own neighbours, does not pay scipy's import time and memory.
+"""
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 from functools import cached_property
+from typing import TYPE_CHECKING
 
 import numpy as np
-import scipy.sparse as sp
-from scipy.sparse.csgraph import connected_components
+
+if TYPE_CHECKING:
+    import scipy.sparse as sp
 
 
 @dataclass(frozen=True)
@@ -22,6 +29,8 @@ class Topology:
     @cached_property
     def adjacency(self) -> sp.csr_matrix:
         """The symmetric 0/1 adjacency matrix A, sparse."""
+        import scipy.sparse as sp
+
         n = len(self.robots)
         if not self.edges:
             return sp.csr_matrix((n, n))
@@ -37,21 +46,43 @@ class Topology:
     @cached_property
     def laplacian(self) -> sp.csr_matrix:
         """L = D - A (sparse): row i is robot i's disagreement L_i."""
+        import scipy.sparse as sp
+
         return (sp.diags(self.degree) - self.adjacency).tocsr()
 
+    @cached_property
+    def _adjacent(self) -> list[set[int]]:
+        """Each robot's neighbour indices."""
+        adj: list[set[int]] = [set() for _ in self.robots]
+        for a, b in self.edges:
+            i, j = self.index[a], self.index[b]
+            adj[i].add(j)
+            adj[j].add(i)
+        return adj
+
     def neighbours(self, robot: str) -> tuple[str, ...]:
-        A = self.adjacency
-        i = self.index[robot]
-        return tuple(self.robots[j] for j in sorted(A.indices[A.indptr[i]:A.indptr[i + 1]]))
+        """robot's neighbours, in robot order."""
+        return tuple(self.robots[j] for j in sorted(self._adjacent[self.index[robot]]))
 
     @cached_property
     def components(self) -> list[list[str]]:
         """The connected components, each in robot order, ordered by their first robot."""
-        n_comp, labels = connected_components(self.adjacency, directed=False)
-        groups: dict[int, list[str]] = {}
-        for robot, lab in zip(self.robots, labels):
-            groups.setdefault(int(lab), []).append(robot)
-        return list(groups.values())
+        adj = self._adjacent
+        label = [-1] * len(self.robots)
+        groups: list[list[int]] = []
+        for start in range(len(self.robots)):
+            if label[start] >= 0:
+                continue
+            label[start] = len(groups)
+            members, todo = [start], [start]
+            while todo:
+                for j in adj[todo.pop()]:
+                    if label[j] < 0:
+                        label[j] = label[start]
+                        members.append(j)
+                        todo.append(j)
+            groups.append(members)
+        return [[self.robots[i] for i in sorted(g)] for g in groups]
 
     @property
     def connected(self) -> bool:

@@ -1,0 +1,239 @@
+"""The largest fleet of real robot processes that holds real time at a 50 Hz control rate.
+
+    python bench/fleet_scale.py [--sizes 4,8,16,32,64,128] [--duration 30] [--mode client]
+
+For each N: a ring of N robots (bench/ringfleet.py: dt = 0.02 s at time scale 1, so each
+robot's control loop ticks 50 times per second of wall time and publishes its s at every
+tick) is run by `pathsync up` -- the launcher, a Zenoh router, the recorder and N agent
+processes -- for --duration simulated (= wall) seconds.  While it runs, /proc is sampled
+for every process of the fleet: CPU time and memory (RSS and PSS).
+
+N holds real time when
+  * every robot's deadline misses stay under 1 % of its ticks (a miss: a tick that starts
+    more than one control step, 20 ms, after its due time epoch + n dt); and
+  * coordination converges: the fleet's final spread max(gamma) - min(gamma) is at most
+    half its initial spread and within 10 % of the initial spread (+0.005) of what the
+    deterministic simulator reaches on the same scenario.
+Each agent also reports how late its ticks started (p50, p99, max, in wall ms).
+
+Prints a table, then one JSON line: {"largest_n_real_time": N, "machine": ..., "runs": {N: {...}}}.
+The smallest size for CI: --sizes 4 --duration 5.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import re
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+
+from ringfleet import REPO, children, cpu_s, memory_kib, role_of, threads, write_ring_scenario  # noqa: E402
+
+STOP_LINE = re.compile(r"agent (\S+): stopped at tick .*?(\d+) deadline misses.*?late_ms p50 ([\d.]+) p99 ([\d.]+) "
+                       r"max ([\d.]+)")
+
+
+def machine() -> str:
+    model = ""
+    try:
+        for line in open("/proc/cpuinfo"):
+            if line.startswith("model name"):
+                model = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    return f"{os.cpu_count()} cpus, {model or platform.processor()}"
+
+
+def tree(root: int) -> list[int]:
+    out, todo = [], [root]
+    while todo:
+        p = todo.pop()
+        out.append(p)
+        todo += children(p)
+    return out
+
+
+def run_one(n: int, duration_s: float, mode: str, workdir: Path, extra: list[str], env: dict[str, str]) -> dict:
+    scen = write_ring_scenario(workdir / f"ring{n}.toml", n, duration_s=duration_s)
+    out = workdir / f"run{n}"
+    cmd = [sys.executable, "-m", "sim.cli", "up", str(scen), "--out", str(out), "--mode", mode, *extra]
+    t0 = time.time()
+    launcher = subprocess.Popen(cmd, cwd=REPO, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                                start_new_session=True)
+    samples: dict[int, list[tuple[float, float, int, int]]] = {}  # pid -> [(wall, cpu_s, rss, pss)]
+    roles: dict[int, tuple[str, str]] = {}
+    nthreads: dict[int, int] = {}
+    try:
+        while launcher.poll() is None:
+            now = time.time()
+            for pid in tree(launcher.pid):
+                if pid != launcher.pid and roles.get(pid, ("launcher",))[0] in ("launcher", "other"):
+                    roles[pid] = role_of(pid)  # until the child has exec'd its own command line
+                elif pid == launcher.pid:
+                    roles[pid] = ("launcher", "")
+                c, m = cpu_s(pid), memory_kib(pid)
+                if c is not None and m is not None:
+                    samples.setdefault(pid, []).append((now, c, m[0], m[1]))
+                th = threads(pid)
+                if th:
+                    nthreads[pid] = max(nthreads.get(pid, 0), th)
+            time.sleep(0.5)
+        log = launcher.stdout.read().decode(errors="replace") if launcher.stdout else ""
+    finally:
+        if launcher.poll() is None:
+            os.killpg(launcher.pid, signal.SIGTERM)
+            try:
+                launcher.wait(20)
+            except subprocess.TimeoutExpired:
+                os.killpg(launcher.pid, signal.SIGKILL)
+                launcher.wait()
+    wall = time.time() - t0
+    try:
+        meta = json.loads((out / "meta.json").read_text())
+        metrics = json.loads((out / "metrics.json").read_text())
+    except (OSError, ValueError):
+        return {"n": n, "error": f"no run directory written (launcher exit {launcher.returncode}): {log[-400:]}"}
+    epoch = meta.get("epoch_unix") or t0
+    lo, hi = epoch + min(2.0, duration_s / 4), epoch + duration_s - min(1.0, duration_s / 8)
+
+    def usage(pid: int) -> tuple[float, float, float] | None:
+        """CPU % of one core over [lo, hi] (the control phase), and the largest RSS and PSS, MiB."""
+        s = [x for x in samples.get(pid, []) if lo <= x[0] <= hi]
+        if len(s) < 2:
+            return None
+        cpu = 100.0 * (s[-1][1] - s[0][1]) / (s[-1][0] - s[0][0])
+        return cpu, max(x[2] for x in s) / 1024, max(x[3] for x in s) / 1024
+
+    per_role: dict[str, list[tuple[float, float, float]]] = {}
+    for pid, (role, _) in roles.items():
+        u = usage(pid)
+        if u is not None:
+            per_role.setdefault(role, []).append(u)
+    agents = per_role.get("agent", [])
+
+    def stats(rows, k):
+        xs = sorted(r[k] for r in rows)
+        return {"mean": round(sum(xs) / len(xs), 3), "max": round(xs[-1], 3)} if xs else None
+
+    robots = metrics.get("robots", {})
+    miss_frac = {}
+    for r, p in robots.items():
+        ticks, misses = p.get("ticks") or 0, p.get("deadline_misses") or 0
+        miss_frac[r] = misses / ticks if ticks else 1.0
+    late = {}
+    for f in sorted((out / "logs").glob("r*.log")):
+        m = STOP_LINE.search(f.read_text(errors="replace"))
+        if m:
+            late[m.group(1)] = (int(m.group(2)), float(m.group(3)), float(m.group(4)), float(m.group(5)))
+    diff = metrics.get("difference_from_sim", {})
+    sp_fleet, sp_sim = diff.get("final_spread_fleet"), diff.get("final_spread_sim")
+    ts_csv = out / "timeseries.csv"
+    sp0 = initial_spread(ts_csv)
+    converged = (sp_fleet is not None and sp_sim is not None and sp0 is not None
+                 and sp_fleet <= 0.5 * sp0 and abs(sp_fleet - sp_sim) <= 0.1 * sp0 + 0.005)
+    worst_miss = max(miss_frac.values()) if miss_frac else 1.0
+    holds = (len(robots) == n and len(miss_frac) == n and worst_miss < 0.01 and converged
+             and not meta.get("interrupted"))
+    total_cpu = sum(u[0] for rows in per_role.values() for u in rows)
+    res = {
+        "n": n, "holds_real_time": holds, "wall_s": round(wall, 1), "startup_s": meta.get("startup_s"),
+        "deadline_miss_fraction_max": round(worst_miss, 5),
+        "deadline_miss_fraction_fleet": metrics.get("deadline_miss_fraction"),
+        "tick_late_ms_p99_max": max((v[2] for v in late.values()), default=None),
+        "tick_late_ms_max": max((v[3] for v in late.values()), default=None),
+        "tick_late_ms_p50_median": sorted(v[1] for v in late.values())[len(late) // 2] if late else None,
+        "spread_initial": sp0, "spread_final_fleet": sp_fleet, "spread_final_sim": sp_sim, "converged": converged,
+        "agent_cpu_pct": stats(agents, 0), "agent_rss_mib": stats(agents, 1), "agent_pss_mib": stats(agents, 2),
+        "agent_threads_max": max((nthreads[p] for p, r in roles.items() if r[0] == "agent" and p in nthreads),
+                                 default=None),
+        **{f"{role}_cpu_pct": round(per_role[role][0][0], 2) for role in ("router", "recorder", "launcher")
+           if per_role.get(role)},
+        **{f"{role}_rss_mib": round(per_role[role][0][1], 1) for role in ("router", "recorder", "launcher")
+           if per_role.get(role)},
+        "total_cpu_pct": round(total_cpu, 1),
+        "telemetry_samples_missing": sum((metrics.get("telemetry_samples_missing") or {}).values()),
+        "run_dir": str(out),
+    }
+    return res
+
+
+def initial_spread(ts_csv: Path) -> float | None:
+    """max gamma - min gamma over the robots' first recorded samples (t = 0)."""
+    try:
+        with open(ts_csv) as fh:
+            header = fh.readline().strip().split(",")
+            it, ig = header.index("t"), header.index("gamma")
+            g = []
+            for line in fh:
+                f = line.split(",")
+                if float(f[it]) > 0.0:
+                    break
+                g.append(float(f[ig]))
+        return max(g) - min(g) if len(g) > 1 else None
+    except (OSError, ValueError):
+        return None
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--sizes", default="4,8,16,32,64,128")
+    ap.add_argument("--duration", type=float, default=30.0, help="simulated = wall seconds per run")
+    ap.add_argument("--mode", choices=("client", "peer"), default="client")
+    ap.add_argument("--workdir", help="keep the run directories here (default: a temporary directory)")
+    ap.add_argument("--stop-at-first-failure", action="store_true")
+    ap.add_argument("--up-arg", action="append", default=[], help="extra argument for pathsync up (repeatable)")
+    args = ap.parse_args()
+    env = dict(os.environ)
+    tmp = None
+    if args.workdir:
+        workdir = Path(args.workdir)
+        workdir.mkdir(parents=True, exist_ok=True)
+    else:
+        tmp = tempfile.TemporaryDirectory(prefix="fleet_scale_")
+        workdir = Path(tmp.name)
+    runs = {}
+    print(f"machine: {machine()}; control rate 50 Hz (dt 0.02 s, time scale 1); mode {args.mode}", flush=True)
+    print(f"{'N':>4} {'holds':>5} {'miss max':>9} {'late p99':>9} {'late max':>9} {'spread 0/fleet/sim':>22} "
+          f"{'agent cpu%':>10} {'rss MiB':>8} {'pss MiB':>8} {'router%':>8} {'rec%':>6} {'total%':>7} {'start s':>7}",
+          flush=True)
+    for n in (int(x) for x in args.sizes.split(",")):
+        r = run_one(n, args.duration, args.mode, workdir, args.up_arg, env)
+        runs[str(n)] = r
+        if "error" in r:
+            print(f"{n:>4} error: {r['error']}", flush=True)
+            if args.stop_at_first_failure:
+                break
+            continue
+
+        def f(x, fmt=".2f"):
+            return "-" if x is None else format(x, fmt)
+
+        sp = f"{f(r['spread_initial'], '.3f')}/{f(r['spread_final_fleet'], '.3f')}/{f(r['spread_final_sim'], '.3f')}"
+        a = r["agent_cpu_pct"] or {}
+        print(f"{n:>4} {'yes' if r['holds_real_time'] else 'NO':>5} {100 * r['deadline_miss_fraction_max']:8.2f}% "
+              f"{f(r['tick_late_ms_p99_max'])+'ms':>9} {f(r['tick_late_ms_max'])+'ms':>9} {sp:>22} "
+              f"{f(a.get('mean')):>10} {f((r['agent_rss_mib'] or {}).get('mean'), '.1f'):>8} "
+              f"{f((r['agent_pss_mib'] or {}).get('mean'), '.1f'):>8} {f(r.get('router_cpu_pct')):>8} "
+              f"{f(r.get('recorder_cpu_pct'), '.1f'):>6} {f(r['total_cpu_pct'], '.0f'):>7} {f(r['startup_s']):>7}",
+              flush=True)
+        if args.stop_at_first_failure and not r["holds_real_time"]:
+            break
+    held = [int(k) for k, r in runs.items() if r.get("holds_real_time")]
+    print(json.dumps({"largest_n_real_time": max(held) if held else 0, "machine": machine(), "mode": args.mode,
+                      "control_rate_hz": 50, "runs": runs}))
+    if tmp is not None:
+        tmp.cleanup()
+
+
+if __name__ == "__main__":
+    main()
