@@ -31,3 +31,8 @@ class ScaledWallClock:
     async def sleep_until(self, t_s: float) -> None:
         # always yields, so that a loop running behind still hears its neighbours and its signals
         await asyncio.sleep(max(0.0, self.wall_of(t_s) - time.time()))
+
+
+def wall_ns() -> int:
+    """Unix time in ns: only for traces that benchmarks read (agent.process TRACE_ENV), never for control."""
+    return time.time_ns()

@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import asyncio
 import ctypes
+import gc
 import math
 import os
 import signal
@@ -36,7 +37,7 @@ import msgpack
 
 import numpy as np
 
-from agent.clock import Clock, ScaledWallClock
+from agent.clock import Clock, ScaledWallClock, wall_ns
 from agent.faults import FaultSchedule
 from agent.faultylink import FaultyLinks, schedule_of
 from agent.messages import Drop
@@ -48,6 +49,14 @@ from sim.scenario import Scenario
 PARENT_ENV = "PATHSYNC_PARENT_PID"
 CATCH_UP_S = 0.5  # simulated seconds
 RESUME_KEYS = ("x", "y", "psi", "v", "r", "s")  # the state rows [X, Y, psiB, v, r, s], as in telemetry
+# Zenoh's runtimes for a robot process (read from ZENOH_RUNTIME when the first session opens;
+# an environment that sets ZENOH_RUNTIME wins, and ZENOH_RUNTIME='()' gives Zenoh's defaults).  A
+# robot sends and receives a few hundred small messages a second: one tokio worker does it all,
+# instead of five runtimes with six threads that each wake for every message (bench/fleet_scale.py:
+# 13 % less CPU per robot, 6 threads instead of 10, and the router's CPU down by 40 %).
+AGENT_ZENOH_RUNTIME = ("(app: (worker_threads: 1, max_blocking_threads: 1), rx: (handover: app), "
+                       "acc: (handover: app), tx: (handover: app), net: (handover: app))")
+TRACE_ENV = "PATHSYNC_TRACE_DIR"  # for the benchmarks: write DIR/<robot>.trace.csv (wall times of s sent and used)
 LATE_BIN_MS = 0.1  # the histogram of how late the ticks start, in wall milliseconds
 LATE_BINS = 1000  # up to 100 ms; later ticks go to the last bin (and the maximum is kept)
 
@@ -79,6 +88,9 @@ class AgentOptions:
     resume_state: dict[str, float] | None = None  # a restart with state "resume": start from this state
     resume_file: str | None = None  # ... or from the state in this file, read at start_at_s
     start_at_s: float | None = None  # a process started ahead of its restart: appear only at this time
+    # run tick n at n dt + tick_offset_s (simulated s, in [0, dt)) instead of at n dt: robots given
+    # different offsets (`pathsync up --stagger`) do not all wake and send at the same instant
+    tick_offset_s: float = 0.0
 
 
 class AgentProcess:
@@ -120,6 +132,10 @@ class AgentProcess:
         # how late each tick started after its due time, wall ms: a histogram and the largest
         self.late_hist = [0] * (LATE_BINS + 1)
         self.late_max_ms = 0.0
+        # bench/latency.py and bench/startup.py: (kind, robot, seq, wall ns) of each s put ("pub") and
+        # each s handed to the controller ("use"), and the wall time of the first tick ("loop")
+        self.trace_dir = os.environ.get(TRACE_ENV) or None
+        self.trace: list[tuple[str, str, int, int]] = []
 
     def late_percentile_ms(self, q: float) -> float:
         """The q-quantile (0..1) of tick lateness, wall ms, to the bin's upper edge."""
@@ -135,7 +151,12 @@ class AgentProcess:
 
     def _publish_s(self, payload: bytes) -> None:
         assert self.transport is not None
+        if self.trace_dir is None:
+            self.transport.publish_s(payload)
+            return
+        t_ns = wall_ns()
         self.transport.publish_s(payload)
+        self.trace.append(("pub", self.opts.robot, msgpack.unpackb(payload)["seq"], t_ns))
 
     def _publish_telemetry(self, payload: bytes) -> None:
         assert self.transport is not None
@@ -144,7 +165,26 @@ class AgentProcess:
     # Inbound, called on the event loop
     def on_s(self, sender: str, payload: bytes) -> None:
         if self.clock is not None:
+            if self.trace_dir is not None:
+                self._trace_use(sender, payload)
             self.node.receive(sender, payload, self.clock.now_s())
+
+    def _trace_use(self, sender: str, payload: bytes) -> None:
+        try:
+            seq = msgpack.unpackb(payload)["seq"]
+        except Exception:
+            return
+        if isinstance(seq, int):
+            self.trace.append(("use", sender, seq, wall_ns()))
+
+    def write_trace(self) -> None:
+        if self.trace_dir is None:
+            return
+        path = os.path.join(self.trace_dir, f"{self.opts.robot}.trace.csv")
+        with open(path + ".tmp", "w") as fh:
+            fh.write("kind,robot,seq,wall_ns\n")
+            fh.writelines(f"{k},{r},{q},{t}\n" for k, r, q, t in self.trace)
+        os.replace(path + ".tmp", path)
 
     def on_epoch(self, payload: bytes) -> None:
         if self.clock is not None:
@@ -238,10 +278,12 @@ class AgentProcess:
         self.event("start", self.opts.robot, f"tick {n}" + (" resume" if self.resumed else ""))
         parent = int(os.environ.get(PARENT_ENV, "0") or 0)
         deferred: tuple[int, float, str] | None = None
+        if self.trace_dir is not None:
+            self.trace.append(("loop", self.opts.robot, n, wall_ns()))
         while n <= n_end and not self.stop.is_set():
             t = n * dt
-            await self.clock.sleep_until(t)
-            late = self.clock.now_s() - t
+            await self.clock.sleep_until(t + self.opts.tick_offset_s)
+            late = self.clock.now_s() - t - self.opts.tick_offset_s
             # a deadline miss: the tick starts more than one control step after its due time n dt,
             # i.e. after the next tick was due
             if late > dt:
@@ -275,6 +317,7 @@ class AgentProcess:
         self.event("stop", self.opts.robot, f"tick {n}")
         await asyncio.sleep(0.1)  # let the last samples leave before the session closes
         self.transport.close()
+        self.write_trace()
         c = self.node.count
         print(f"agent {self.opts.robot}: stopped at tick {n} after {c.ticks} ticks, {c.deadline_misses} deadline "
               f"misses, {c.published} s published, received {dict(c.rx)}, dropped {dict(c.drops)}; tick start late_ms "
@@ -295,6 +338,7 @@ def run_agent(sc: Scenario, opts: AgentOptions) -> int:
     import zenoh
 
     die_with_parent()
+    os.environ.setdefault("ZENOH_RUNTIME", AGENT_ZENOH_RUNTIME)
     conf = zenoh_config(opts.mode, listen=opts.listen, connect=opts.connect)
 
     async def main() -> int:
@@ -303,6 +347,11 @@ def run_agent(sc: Scenario, opts: AgentOptions) -> int:
         for sig in (signal.SIGTERM, signal.SIGINT):
             loop.add_signal_handler(sig, agent.stop.set)
         loop.add_signal_handler(signal.SIGCONT, agent.on_continued)
+        # everything imported so far lives as long as the process: out of the cyclic collector's
+        # sight, so that a full collection (tens of ms over numpy's and zenoh's objects) cannot
+        # delay a tick
+        gc.collect()
+        gc.freeze()
         with zenoh.open(conf) as session:
             return await agent.run(session)
 

@@ -54,13 +54,16 @@ class ZenohTransport:
     never block and never call Zenoh, and hand each sample to the event loop."""
 
     def __init__(self, session: zenoh.Session, fleet: str, robot: str, neighbours: Sequence[str],
-                 loop: asyncio.AbstractEventLoop, inbound: Inbound) -> None:
+                 loop: asyncio.AbstractEventLoop, inbound: Inbound, *, express_s: bool = True) -> None:
         self._loop = loop
         self._inbound = inbound
         self.closed = False
         self._neighbours = frozenset(neighbours)
         self.subscribed = tuple(s_key(fleet, j) for j in sorted(neighbours))
-        self._pub_s = session.declare_publisher(s_key(fleet, robot))
+        # s is what the neighbours' next tick needs: sent at once (express: not held for a batch) and
+        # ahead of telemetry (priority); bench/latency.py
+        self._pub_s = session.declare_publisher(s_key(fleet, robot), express=express_s,
+                                                priority=zenoh.Priority.REAL_TIME if express_s else zenoh.Priority.DATA)
         # Zenoh's default congestion control (drop) for everything: a BLOCKing telemetry put stalled
         # the control loop whenever the router or the recorder fell behind, and the stall became
         # a coordination error at the neighbours.  Recordings count what they miss instead.

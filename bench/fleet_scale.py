@@ -36,7 +36,7 @@ from pathlib import Path
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 
-from ringfleet import REPO, children, cpu_s, memory_kib, role_of, threads, write_ring_scenario  # noqa: E402
+from ringfleet import REPO, children, cpu_s, machine_busy_s, memory_kib, role_of, threads, write_ring_scenario  # noqa: E402
 
 STOP_LINE = re.compile(r"agent (\S+): stopped at tick .*?(\d+) deadline misses.*?late_ms p50 ([\d.]+) p99 ([\d.]+) "
                        r"max ([\d.]+)")
@@ -73,9 +73,11 @@ def run_one(n: int, duration_s: float, mode: str, workdir: Path, extra: list[str
     samples: dict[int, list[tuple[float, float, int, int]]] = {}  # pid -> [(wall, cpu_s, rss, pss)]
     roles: dict[int, tuple[str, str]] = {}
     nthreads: dict[int, int] = {}
+    busy: list[tuple[float, float]] = []  # (wall, the machine's busy CPU seconds)
     try:
         while launcher.poll() is None:
             now = time.time()
+            busy.append((now, machine_busy_s()))
             for pid in tree(launcher.pid):
                 if pid != launcher.pid and roles.get(pid, ("launcher",))[0] in ("launcher", "other"):
                     roles[pid] = role_of(pid)  # until the child has exec'd its own command line
@@ -135,6 +137,9 @@ def run_one(n: int, duration_s: float, mode: str, workdir: Path, extra: list[str
         m = STOP_LINE.search(f.read_text(errors="replace"))
         if m:
             late[m.group(1)] = (int(m.group(2)), float(m.group(3)), float(m.group(4)), float(m.group(5)))
+    # message flow: the fewest s messages a robot accepted from a neighbour, over what that neighbour published
+    rx_frac = [((p.get("rx") or {}).get(j, 0) / robots[j]["published"])
+               for r, p in robots.items() for j in (p.get("rx") or {}) if (robots.get(j) or {}).get("published")]
     diff = metrics.get("difference_from_sim", {})
     sp_fleet, sp_sim = diff.get("final_spread_fleet"), diff.get("final_spread_sim")
     ts_csv = out / "timeseries.csv"
@@ -142,9 +147,12 @@ def run_one(n: int, duration_s: float, mode: str, workdir: Path, extra: list[str
     converged = (sp_fleet is not None and sp_sim is not None and sp0 is not None
                  and sp_fleet <= 0.5 * sp0 and abs(sp_fleet - sp_sim) <= 0.1 * sp0 + 0.005)
     worst_miss = max(miss_frac.values()) if miss_frac else 1.0
-    holds = (len(robots) == n and len(miss_frac) == n and worst_miss < 0.01 and converged
+    holds = (len(robots) == n and bool(rx_frac) and min(rx_frac) > 0.9 and len(miss_frac) == n and worst_miss < 0.01 and converged
              and not meta.get("interrupted"))
     total_cpu = sum(u[0] for rows in per_role.values() for u in rows)
+    # what else ran on the machine meanwhile (other users' processes share these cores)
+    b = [x for x in busy if lo <= x[0] <= hi]
+    machine_cpu = 100.0 * (b[-1][1] - b[0][1]) / (b[-1][0] - b[0][0]) if len(b) > 1 else None
     res = {
         "n": n, "holds_real_time": holds, "wall_s": round(wall, 1), "startup_s": meta.get("startup_s"),
         "deadline_miss_fraction_max": round(worst_miss, 5),
@@ -152,6 +160,7 @@ def run_one(n: int, duration_s: float, mode: str, workdir: Path, extra: list[str
         "tick_late_ms_p99_max": max((v[2] for v in late.values()), default=None),
         "tick_late_ms_max": max((v[3] for v in late.values()), default=None),
         "tick_late_ms_p50_median": sorted(v[1] for v in late.values())[len(late) // 2] if late else None,
+        "s_received_fraction_min": round(min(rx_frac), 4) if rx_frac else None,
         "spread_initial": sp0, "spread_final_fleet": sp_fleet, "spread_final_sim": sp_sim, "converged": converged,
         "agent_cpu_pct": stats(agents, 0), "agent_rss_mib": stats(agents, 1), "agent_pss_mib": stats(agents, 2),
         "agent_threads_max": max((nthreads[p] for p, r in roles.items() if r[0] == "agent" and p in nthreads),
@@ -161,6 +170,8 @@ def run_one(n: int, duration_s: float, mode: str, workdir: Path, extra: list[str
         **{f"{role}_rss_mib": round(per_role[role][0][1], 1) for role in ("router", "recorder", "launcher")
            if per_role.get(role)},
         "total_cpu_pct": round(total_cpu, 1),
+        "machine_cpu_pct": None if machine_cpu is None else round(machine_cpu, 1),
+        "others_cpu_pct": None if machine_cpu is None else round(max(0.0, machine_cpu - total_cpu), 1),
         "telemetry_samples_missing": sum((metrics.get("telemetry_samples_missing") or {}).values()),
         "run_dir": str(out),
     }
@@ -204,7 +215,8 @@ def main() -> None:
     runs = {}
     print(f"machine: {machine()}; control rate 50 Hz (dt 0.02 s, time scale 1); mode {args.mode}", flush=True)
     print(f"{'N':>4} {'holds':>5} {'miss max':>9} {'late p99':>9} {'late max':>9} {'spread 0/fleet/sim':>22} "
-          f"{'agent cpu%':>10} {'rss MiB':>8} {'pss MiB':>8} {'router%':>8} {'rec%':>6} {'total%':>7} {'start s':>7}",
+          f"{'agent cpu%':>10} {'rss MiB':>8} {'pss MiB':>8} {'router%':>8} {'rec%':>6} {'total%':>7} {'others%':>7} "
+          f"{'start s':>7}",
           flush=True)
     for n in (int(x) for x in args.sizes.split(",")):
         r = run_one(n, args.duration, args.mode, workdir, args.up_arg, env)
@@ -224,7 +236,8 @@ def main() -> None:
               f"{f(r['tick_late_ms_p99_max'])+'ms':>9} {f(r['tick_late_ms_max'])+'ms':>9} {sp:>22} "
               f"{f(a.get('mean')):>10} {f((r['agent_rss_mib'] or {}).get('mean'), '.1f'):>8} "
               f"{f((r['agent_pss_mib'] or {}).get('mean'), '.1f'):>8} {f(r.get('router_cpu_pct')):>8} "
-              f"{f(r.get('recorder_cpu_pct'), '.1f'):>6} {f(r['total_cpu_pct'], '.0f'):>7} {f(r['startup_s']):>7}",
+              f"{f(r.get('recorder_cpu_pct'), '.1f'):>6} {f(r['total_cpu_pct'], '.0f'):>7} {f(r['others_cpu_pct'], '.0f'):>7} "
+              f"{f(r['startup_s']):>7}",
               flush=True)
         if args.stop_at_first_failure and not r["holds_real_time"]:
             break

@@ -112,3 +112,10 @@ def role_of(pid: int) -> tuple[str, str]:
         if sub == "up":
             return "launcher", ""
     return "other", " ".join(args[:3])
+
+
+def machine_busy_s() -> float:
+    """CPU seconds the whole machine has spent busy (all cores; /proc/stat, not idle or iowait)."""
+    with open("/proc/stat") as fh:
+        f = [int(x) for x in fh.readline().split()[1:]]
+    return (sum(f[:8]) - f[3] - f[4]) / CLK_TCK

@@ -97,6 +97,9 @@ def cmd_agent(args: argparse.Namespace) -> int:
             epoch = float(args.epoch)
         except ValueError:
             raise InputError([Problem("--epoch", "", f"expected Unix seconds, 'now' or 'announce', got {args.epoch!r}")]) from None
+    if not 0.0 <= args.tick_offset < sc.dt_s:
+        raise InputError([Problem("--tick-offset", "", f"must be at least 0 and below the control step dt_s = "
+                                  f"{sc.dt_s:g}, got {args.tick_offset:g}")])
     connect = tuple(args.connect) if args.connect else (() if mode == "peer" else (DEFAULT_ROUTER,))
     resume = resume_file = None
     if args.resume_state is not None and args.resume_state.startswith("@"):
@@ -118,7 +121,7 @@ def cmd_agent(args: argparse.Namespace) -> int:
     opts = AgentOptions(robot=args.robot, mode=mode, connect=connect, listen=tuple(args.listen or ()),
                         time_scale=args.time_scale, epoch_unix=epoch, duration_s=args.duration,
                         compensate_delay=args.compensate_delay, resume_state=resume, resume_file=resume_file,
-                        start_at_s=args.start_at,
+                        start_at_s=args.start_at, tick_offset_s=args.tick_offset,
                         **({"publish_rate_hz": args.publish_rate} if args.publish_rate else {}))
     return run_agent(sc, opts)
 
@@ -153,7 +156,7 @@ def cmd_up(args: argparse.Namespace) -> int:
         raise InputError([Problem(args.scenario, "robots", f"--late names no robot of this scenario: {unknown[0]!r}")])
     opts = FleetOptions(time_scale=args.time_scale, duration_s=args.duration, mode=args.mode, port=args.port,
                         late_s=late, compare_sim=not args.no_compare, publish_rate_hz=args.publish_rate,
-                        compensate_delay=args.compensate_delay)
+                        compensate_delay=args.compensate_delay, stagger=args.stagger)
     try:
         d, metrics, complete = run_fleet(sc, args.out, opts)
     except FleetError as exc:
@@ -222,6 +225,8 @@ def build_parser() -> argparse.ArgumentParser:
                    '{"x", "y", "psi", "v", "r", "s"} as in telemetry, or @FILE holding it, read at the start')
     a.add_argument("--start-at", type=float, metavar="T", help="stay off the wire until simulated time T "
                    "(a restarted process started ahead of time; needs --epoch)")
+    a.add_argument("--tick-offset", type=float, default=0.0, metavar="T",
+                   help="run each control tick T simulated seconds after its time n dt (0 <= T < dt)")
     a.set_defaults(func=cmd_agent)
 
     ro = sub.add_parser("router", help="run a Zenoh router (mode router)")
@@ -252,6 +257,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="s messages per simulated second (default 50, at most one per control step)")
     u.add_argument("--compensate-delay", action="store_true",
                    help="agents predict each neighbour's s forward from its timestamp")
+    u.add_argument("--stagger", action="store_true",
+                   help="spread the robots' ticks over the first half of each control step, so that they do "
+                        "not all compute and send at the same instant")
     u.set_defaults(func=cmd_up)
 
     e = sub.add_parser("export", help="derive timeseries.csv from a recording.mcap")

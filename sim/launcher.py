@@ -79,6 +79,7 @@ class FleetOptions:
     start_timeout_s: float = 60.0
     publish_rate_hz: float | None = None  # None: the agents' default
     compensate_delay: bool = False
+    stagger: bool = False  # robot i of N ticks at n dt + (i / N) dt / 2: not all at once
 
 
 @dataclass
@@ -251,6 +252,11 @@ class Launcher:
                         args += ["--publish-rate", repr(opts.publish_rate_hz)]
                     if opts.compensate_delay:
                         args.append("--compensate-delay")
+                    if opts.stagger:
+                        # within the first half of the step: a value sent at n dt + offset still reaches
+                        # a neighbour before its tick n + 1, whatever its offset
+                        offset = sc.dt_s * 0.5 * sc.topology.index[robot] / max(1, n)
+                        args += ["--tick-offset", repr(offset)]
                     if peer:
                         args += ["--mode", "peer", "--listen", f"tcp/127.0.0.1:{peer_ports[robot]}"]
                         # each link once: the later robot of a pair connects to the earlier one

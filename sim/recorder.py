@@ -101,9 +101,12 @@ class Recorder:
         return cid
 
     def write(self, topic: str, kind: str, obj: dict[str, Any], log_ns: int, pub_ns: int | None = None) -> None:
+        self.write_json(topic, kind, json.dumps(_clean(obj), separators=(",", ":"), allow_nan=False).encode(),
+                        log_ns, pub_ns)
+
+    def write_json(self, topic: str, kind: str, data: bytes, log_ns: int, pub_ns: int | None = None) -> None:
         cid = self.channel(topic, kind)
         self.seq[cid] += 1
-        data = json.dumps(_clean(obj), separators=(",", ":"), allow_nan=False).encode()
         # out-of-range times or sequences would leave the MCAP writer corrupted: clamp them
         pub = log_ns if pub_ns is None else min(max(0, pub_ns), _U63)
         self.w.add_message(channel_id=cid, log_time=log_ns, data=data, publish_time=pub,
@@ -124,8 +127,12 @@ class Recorder:
                 self.write(self.prefix + "dropped", "dropped", {"key": key, "reason": msg.value, "bytes": len(payload)},
                            log_ns)
             else:
-                self.write(key, "s", {"id": msg.robot, "seq": msg.seq, "s": msg.s, "t": msg.t}, log_ns,
-                           int(max(0.0, min(msg.t, 9e9)) * 1e9))
+                # the JSON that write() would make of {"id", "seq", "s", "t"} (decode_s checked the
+                # types and that s and t are finite), without its generic cleaning: s messages are
+                # most of what a fleet sends
+                data = b'{"id":%s,"seq":%d,"s":%s,"t":%s}' % (json.dumps(msg.robot).encode(), msg.seq,
+                                                              repr(msg.s).encode(), repr(msg.t).encode())
+                self.write_json(key, "s", data, log_ns, int(max(0.0, min(msg.t, 9e9)) * 1e9))
             return
         if rest == ["epoch"]:
             if payload != self.epoch_payload:  # announced again and again for late robots: record it once
