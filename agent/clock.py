@@ -15,6 +15,9 @@ class Clock(Protocol):
         """Return at simulated time t_s (at once if it has passed)."""
 
 
+PRECISE_S = 0.0015  # wall seconds: the end of a wait that is slept precisely (see sleep_until)
+
+
 class ScaledWallClock:
     """Simulated time = (wall time - epoch) * time_scale: real time, or real time x K."""
 
@@ -29,8 +32,16 @@ class ScaledWallClock:
         return self.epoch_unix + t_s / self.time_scale
 
     async def sleep_until(self, t_s: float) -> None:
-        # always yields, so that a loop running behind still hears its neighbours and its signals
-        await asyncio.sleep(max(0.0, self.wall_of(t_s) - time.time()))
+        # always yields, so that a loop running behind still hears its neighbours and its signals.
+        # asyncio's timers wake up to 1 ms late (epoll's timeout is in whole ms, rounded up), a whole
+        # control step at 1 kHz: the last PRECISE_S of the wait is a blocking sleep instead
+        # (nanosleep, tens of microseconds), with nothing for the loop to do meanwhile but the rare
+        # liveliness and epoch hand-overs, which wait that long at most.
+        delay = self.wall_of(t_s) - time.time()
+        await asyncio.sleep(max(0.0, delay - PRECISE_S))
+        rest = self.wall_of(t_s) - time.time()
+        if rest > 0.0:
+            time.sleep(rest)
 
 
 def wall_ns() -> int:
