@@ -3,18 +3,25 @@
 from __future__ import annotations
 
 import json
-from typing import Sequence
+import os
+from typing import Any, Sequence
 
 import zenoh
 
 DEFAULT_ROUTER = "tcp/127.0.0.1:7447"
+
+EXTRA_ENV = "PATHSYNC_ZENOH_EXTRA"  # names a JSON file of this process's own entries (`pathsync up --secure`)
 
 LEASE_MS = 1000  # a frozen (SIGSTOPped) robot's token goes after about 0.75 s instead of 9 s
 
 
 def zenoh_config(mode: str, *, listen: Sequence[str] = (), connect: Sequence[str] = (),
                  extra: dict[str, object] | None = None) -> zenoh.Config:
-    """A config for mode 'router', 'peer' or 'client', reaching only the endpoints named."""
+    """A config for mode 'router', 'peer' or 'client', reaching only the endpoints named.
+
+    If $PATHSYNC_ZENOH_EXTRA names a file, its entries (credentials, TLS, the router's access
+    control: see sim.secure) are applied too: secrets reach a process that way, never on its
+    command line."""
     conf = zenoh.Config()
     conf.insert_json5("mode", json.dumps(mode))
     conf.insert_json5("scouting/multicast/enabled", "false")
@@ -24,6 +31,24 @@ def zenoh_config(mode: str, *, listen: Sequence[str] = (), connect: Sequence[str
     conf.insert_json5("connect/endpoints", json.dumps(list(connect)))
     if mode != "router":
         conf.insert_json5("transport/link/tx/lease", str(LEASE_MS))
-    for key, value in (extra or {}).items():
+    for key, value in {**env_extra(), **(extra or {})}.items():
         conf.insert_json5(key, json.dumps(value))
     return conf
+
+
+class ExtraConfigError(ValueError):
+    """$PATHSYNC_ZENOH_EXTRA names a file that is not a JSON object of config entries."""
+
+
+def env_extra() -> dict[str, Any]:
+    path = os.environ.get(EXTRA_ENV)
+    if not path:
+        return {}
+    try:
+        with open(path) as fh:
+            entries = json.load(fh)
+    except (OSError, ValueError) as exc:
+        raise ExtraConfigError(f"{EXTRA_ENV}: cannot read {path}: {exc}") from None
+    if not isinstance(entries, dict):
+        raise ExtraConfigError(f"{EXTRA_ENV}: {path} is not a JSON object")
+    return entries

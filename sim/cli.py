@@ -151,12 +151,18 @@ def cmd_up(args: argparse.Namespace) -> int:
     unknown = [r for r in late if r not in sc.topology.index]
     if unknown:
         raise InputError([Problem(args.scenario, "robots", f"--late names no robot of this scenario: {unknown[0]!r}")])
+    if args.secure and args.mode == "peer":
+        from sim.secure import PEER_MODE_MESSAGE
+
+        raise InputError([Problem("pathsync up", "", PEER_MODE_MESSAGE)])
     opts = FleetOptions(time_scale=args.time_scale, duration_s=args.duration, mode=args.mode, port=args.port,
                         late_s=late, compare_sim=not args.no_compare, publish_rate_hz=args.publish_rate,
-                        compensate_delay=args.compensate_delay)
+                        compensate_delay=args.compensate_delay, secure=args.secure)
+    from sim.secure import SecureError
+
     try:
         d, metrics, complete = run_fleet(sc, args.out, opts)
-    except FleetError as exc:
+    except (FleetError, SecureError) as exc:
         print(f"pathsync up: {exc} (logs in {args.out}/logs)", file=sys.stderr)
         return 1
     sp = metrics.get("final_spread")
@@ -252,6 +258,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="s messages per simulated second (default 50, at most one per control step)")
     u.add_argument("--compensate-delay", action="store_true",
                    help="agents predict each neighbour's s forward from its timestamp")
+    u.add_argument("--secure", action="store_true",
+                   help="per-process Zenoh credentials, default-deny access control at the router, TLS links "
+                        "(client mode only)")
     u.set_defaults(func=cmd_up)
 
     e = sub.add_parser("export", help="derive timeseries.csv from a recording.mcap")

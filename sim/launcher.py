@@ -51,6 +51,7 @@ from sim.metrics import compute_metrics, spread
 from sim.recording import read_recording
 from sim.runs import nominal_speeds
 from sim.scenario import Scenario, load_scenario
+from sim.secure import MONITOR, ROUTER, SecretsDir, refuse_peer_mode
 
 
 RESTART_LEAD_S = 1.5  # wall seconds: a restarted robot's process starts this much ahead (Python, Zenoh)
@@ -79,6 +80,7 @@ class FleetOptions:
     start_timeout_s: float = 60.0
     publish_rate_hz: float | None = None  # None: the agents' default
     compensate_delay: bool = False
+    secure: bool = False  # per-process credentials, the router's access control and TLS (sim.secure)
 
 
 @dataclass
@@ -113,11 +115,14 @@ class Launcher:
         self.crash_state: dict[str, dict[str, Any]] = {}  # robot -> its last telemetry before the crash
         self.env = dict(os.environ, **{PARENT_ENV: str(os.getpid())})
         self.env.setdefault("PYTHONUNBUFFERED", "1")
+        self.secrets: SecretsDir | None = None
 
     async def spawn(self, role: str, name: str, args: list[str], log: Path) -> Child:
         fh = open(log, "ab")
+        # with --secure, each child gets the path of its own credentials file and no one else's
+        env = self.env if self.secrets is None else dict(self.env, **self.secrets.env(ROUTER if role == "router" else name))
         proc = await asyncio.create_subprocess_exec(*args, stdout=fh, stderr=fh, stdin=asyncio.subprocess.DEVNULL,
-                                                    env=self.env, start_new_session=True, cwd=os.getcwd())
+                                                    env=env, start_new_session=True, cwd=os.getcwd())
         fh.close()
         child = Child(role, name, proc)
         self.children.append(child)
@@ -189,6 +194,15 @@ class Launcher:
                 f"   spread {sp:9.3g}")
 
     async def run(self) -> dict[str, Any]:
+        if not self.opts.secure:
+            return await self._run()
+        with SecretsDir(self.sc) as self.secrets:  # removed at the end, whatever happens
+            try:
+                return await self._run()
+            finally:
+                self.secrets = None
+
+    async def _run(self) -> dict[str, Any]:
         import zenoh
 
         sc, opts, out = self.sc, self.opts, self.out
@@ -201,7 +215,8 @@ class Launcher:
         scenario_file = out / "scenario.toml"
         n = len(sc.robots)
         port = opts.port or free_port()
-        router_ep = f"tcp/127.0.0.1:{port}"
+        plan = self.secrets.plan if self.secrets is not None else None
+        router_ep = f"{plan.scheme() if plan else 'tcp'}/127.0.0.1:{port}"
         started = time.time()
         launch_t0 = time.monotonic()
         epoch = None
@@ -218,7 +233,7 @@ class Launcher:
                 router = await self.spawn("router", "router", _cmd("router", "--listen", router_ep), logs / "router.log")
                 await self.wait_for_port(port)
                 rec_args = ["--connect", router_ep]
-                monitor_conf = zenoh_config("client", connect=[router_ep])
+                monitor_conf = zenoh_config("client", connect=[router_ep], extra=plan.clients[MONITOR] if plan else None)
                 infra = [router_ep]
             recorder = await self.spawn("recorder", "recorder", _cmd(
                 "record", "--fleet", sc.fleet, "--out", str(out / "recording.mcap"), *rec_args), logs / "recorder.log")
@@ -404,6 +419,7 @@ class Launcher:
                 "processes": [{"role": c.role, "name": c.name, "pid": c.pid, "returncode": c.proc.returncode}
                               for c in self.children],
                 "interrupted": self.interrupted or None,
+                "secure": plan.summary() if plan else None,
                 "faults": {"seed": sc.seed, "table": sc.faults, "node_faults": [list(e) for e in self.fault_events]}
                 if sc.faults else None}
 
@@ -446,6 +462,8 @@ def compare_with_sim(sc: Scenario, ts, duration_s: float) -> dict[str, Any]:
 
 
 def run_fleet(sc: Scenario, out: str | os.PathLike[str], opts: FleetOptions) -> tuple[Path, dict[str, Any], bool]:
+    if opts.secure and opts.mode == "peer":
+        refuse_peer_mode()
     t0 = time.time()
     d = rundir.begin(out)
     duration = opts.duration_s if opts.duration_s is not None else sc.duration_s
