@@ -287,3 +287,17 @@ def test_the_secure_fleet_converges_and_keeps_its_secrets_out_of_the_run(procs, 
         if f.is_file():
             data = f.read_bytes()
             assert not any(pw.encode() in data for pw in passwords), f
+
+
+def test_without_openssl_secure_says_so_and_leaves_nothing(tmp_path, monkeypatch):
+    import tempfile
+
+    from sim.secure import SecureError
+
+    monkeypatch.setattr(tempfile, "tempdir", str(tmp_path))
+    monkeypatch.setenv("PATH", str(tmp_path / "empty"))
+    with pytest.raises(SecureError, match=r"^--secure needs the openssl command to make TLS certificates "
+                                          r"\(not found on PATH\)$"):
+        with SecretsDir(load_scenario(PAPER)):
+            pass
+    assert list(tmp_path.iterdir()) == []
