@@ -98,16 +98,16 @@ def access_control(sc: Scenario) -> dict[str, Any]:
             _rule(f"{u}/send", "ingress", ["put"], send),
             _rule(f"{u}/send_to", "egress", ["declare_subscriber"], everything),
             _rule(f"{u}/token", "ingress", ["liveliness_token"], [alive_key(f, robot)]),
-            # the agent's liveliness subscriber is one wildcard declaration; what it gets is filtered below
+            # the agent's liveliness subscriber is one wildcard declaration (its history=True needs no
+            # liveliness_query); the tokens it is sent are filtered below, so it sees only its neighbours
             _rule(f"{u}/declare", "ingress", ["declare_subscriber"], hear),
-            _rule(f"{u}/declare_alive", "ingress", ["declare_liveliness_subscriber", "liveliness_query"],
+            _rule(f"{u}/declare_alive", "ingress", ["declare_liveliness_subscriber"],
                   [alive_key(f, "*")]),
             _rule(f"{u}/hear", "egress", ["put"], hear),
             *([_rule(f"{u}/see_alive", "egress", ["liveliness_token"], [alive_key(f, j) for j in nb])] if nb else []),
         ])
     policy(RECORDER, [
-        _rule(f"{RECORDER}/declare", "ingress", ["declare_subscriber", "declare_liveliness_subscriber",
-                                                 "liveliness_query"], everything),
+        _rule(f"{RECORDER}/declare", "ingress", ["declare_subscriber", "declare_liveliness_subscriber"], everything),
         _rule(f"{RECORDER}/hear", "egress", ["put", "liveliness_token"], everything),
     ])
     telemetry = [telemetry_key(f, "*")]
@@ -115,7 +115,7 @@ def access_control(sc: Scenario) -> dict[str, Any]:
         _rule(f"{MONITOR}/send", "ingress", ["put"], [epoch_key(f), events_key(f)]),
         _rule(f"{MONITOR}/send_to", "egress", ["declare_subscriber"], everything),
         _rule(f"{MONITOR}/declare", "ingress", ["declare_subscriber"], telemetry),
-        _rule(f"{MONITOR}/declare_alive", "ingress", ["declare_liveliness_subscriber", "liveliness_query"],
+        _rule(f"{MONITOR}/declare_alive", "ingress", ["declare_liveliness_subscriber"],
               [alive_key(f, "*")]),
         _rule(f"{MONITOR}/hear", "egress", ["put"], telemetry),
         _rule(f"{MONITOR}/see_alive", "egress", ["liveliness_token"], [alive_key(f, "*")]),

@@ -146,6 +146,8 @@ def test_r2_publishing_on_r1s_key_reaches_no_one(procs, secure_router):
         got = []
         while not rec_q.empty():
             got.append(rec_q.get())
+        # nor can r2 query its way to r4's token: the answer holds only what its session already knows
+        r2_query = [str(r.ok.key_expr) for r in r2.liveliness().get(alive_key(FLEET, "*"), timeout=1.0) if r.ok]
         forged_token.undeclare()
         for tok in tokens:
             tok.undeclare()
@@ -167,6 +169,7 @@ def test_r2_publishing_on_r1s_key_reaches_no_one(procs, secure_router):
     assert {alive_key(FLEET, r) for r in ("r1", "r3", "r4")} <= set(rec_alive)
     # and r2 sees the liveliness of its neighbours r1 and r3 only (and its own forgery, locally), not r4's
     assert set(r2_alive) == {alive_key(FLEET, r) for r in ("r1", "r3", "r9")}
+    assert alive_key(FLEET, "r4") not in r2_query and set(r2_query) <= set(r2_alive)
 
 
 def test_the_access_control_table_names_only_own_and_neighbour_keys():
