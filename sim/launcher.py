@@ -51,7 +51,7 @@ from sim.metrics import compute_metrics, spread
 from sim.recording import read_recording
 from sim.runs import nominal_speeds
 from sim.scenario import Scenario, load_scenario
-from sim.secure import MONITOR, ROUTER, SecretsDir, refuse_peer_mode
+from sim.secure import MONITOR, SecretsDir, refuse_peer_mode, user_of
 
 
 RESTART_LEAD_S = 1.5  # wall seconds: a restarted robot's process starts this much ahead (Python, Zenoh)
@@ -120,7 +120,7 @@ class Launcher:
     async def spawn(self, role: str, name: str, args: list[str], log: Path) -> Child:
         fh = open(log, "ab")
         # with --secure, each child gets the path of its own credentials file and no one else's
-        env = self.env if self.secrets is None else dict(self.env, **self.secrets.env(ROUTER if role == "router" else name))
+        env = self.env if self.secrets is None else dict(self.env, **self.secrets.env(user_of(role, name)))
         proc = await asyncio.create_subprocess_exec(*args, stdout=fh, stderr=fh, stdin=asyncio.subprocess.DEVNULL,
                                                     env=env, start_new_session=True, cwd=os.getcwd())
         fh.close()

@@ -68,8 +68,13 @@ def refuse_peer_mode() -> None:
 
 
 def robot_user(robot: str) -> str:
-    """The username of a robot's agent process (robot ids are [A-Za-z0-9_-]: never 'recorder' or 'monitor')."""
+    """The username of a robot's agent process: prefixed, so that a robot named 'recorder' is not the recorder."""
     return f"robot-{robot}"
+
+
+def user_of(role: str, name: str) -> str:
+    """The username (or ROUTER) of a launcher's child: role 'router', 'recorder', 'monitor' or 'agent' (name: the robot)."""
+    return {"router": ROUTER, "recorder": RECORDER, "monitor": MONITOR}.get(role) or robot_user(name)
 
 
 def _rule(rid: str, flow: str, messages: list[str], keys: list[str]) -> dict[str, Any]:
@@ -128,7 +133,7 @@ def access_control(sc: Scenario) -> dict[str, Any]:
 class SecurePlan:
     """Zenoh config entries (key path -> JSON value) of the router and of each process, and the files they name.
 
-    `clients` is keyed by process: each robot id, RECORDER and MONITOR.  `files` maps a file name
+    `clients` is keyed by username: robot_user(id) for each robot, RECORDER and MONITOR.  `files` maps a file name
     in the secrets directory to its text (the users dictionary and one config file per process);
     the TLS certificates are not in it (`make_certificates` writes them)."""
 
@@ -136,15 +141,15 @@ class SecurePlan:
     tls: bool
     router: dict[str, Any]
     clients: dict[str, dict[str, Any]]
-    users: dict[str, str]  # process -> username (not secret)
+    users: tuple[str, ...]  # every username (not secret)
     files: dict[str, str] = field(repr=False)
 
     def __repr__(self) -> str:  # never print a password
-        return f"SecurePlan(secrets_dir={self.secrets_dir!r}, tls={self.tls}, users={sorted(self.users.values())})"
+        return f"SecurePlan(secrets_dir={self.secrets_dir!r}, tls={self.tls}, users={sorted(self.users)})"
 
-    def config_file(self, process: str) -> str:
-        """The path (under secrets_dir) of the JSON config file of a process, or of ROUTER."""
-        return os.path.join(self.secrets_dir, f"{process}.json")
+    def config_file(self, user: str) -> str:
+        """The path (under secrets_dir) of the JSON config file of a user, or of ROUTER."""
+        return os.path.join(self.secrets_dir, f"{user}.json")
 
     def scheme(self) -> str:
         return "tls" if self.tls else "tcp"
@@ -152,29 +157,28 @@ class SecurePlan:
     def summary(self) -> dict[str, Any]:
         """What a run's meta.json records: what was enforced and who logged in, no secret."""
         return {"auth": "usrpwd", "access_control": "default deny, one policy per process", "tls": self.tls,
-                "users": sorted(self.users.values()), "credentials": "private temporary directory, removed at the end"}
+                "users": sorted(self.users), "credentials": "private temporary directory, removed at the end"}
 
 
 def plan(sc: Scenario, *, secrets_dir: str, tls: bool = True) -> SecurePlan:
     """Credentials (fresh, from `secrets`), the ACL and the config entries of every process of this fleet.
 
     `secrets_dir` is where the processes will find the files, as they see it."""
-    users = {r: robot_user(r) for r in sc.robot_ids} | {RECORDER: RECORDER, MONITOR: MONITOR}
-    passwords = {name: secrets.token_urlsafe(24) for name in users}  # [A-Za-z0-9_-]: never a ':'
+    users = tuple(robot_user(r) for r in sc.robot_ids) + (RECORDER, MONITOR)
+    passwords = {user: secrets.token_urlsafe(24) for user in users}  # [A-Za-z0-9_-]: never a ':'
     d = secrets_dir
     router: dict[str, Any] = {
         "transport/auth/usrpwd/dictionary_file": os.path.join(d, DICTIONARY_FILE),
         "access_control": access_control(sc),
     }
     clients: dict[str, dict[str, Any]] = {
-        name: {"transport/auth/usrpwd/user": user, "transport/auth/usrpwd/password": passwords[name]}
-        for name, user in users.items()}
+        user: {"transport/auth/usrpwd/user": user, "transport/auth/usrpwd/password": passwords[user]} for user in users}
     if tls:
         router["transport/link/tls/listen_certificate"] = os.path.join(d, SERVER_CERT_FILE)
         router["transport/link/tls/listen_private_key"] = os.path.join(d, SERVER_KEY_FILE)
         for c in clients.values():
             c["transport/link/tls/root_ca_certificate"] = os.path.join(d, CA_FILE)
-    files = {DICTIONARY_FILE: "".join(f"{users[n]}:{passwords[n]}\n" for n in users),
+    files = {DICTIONARY_FILE: "".join(f"{u}:{passwords[u]}\n" for u in users),
              f"{ROUTER}.json": json.dumps(router, indent=1) + "\n",
              **{f"{n}.json": json.dumps(c, indent=1) + "\n" for n, c in clients.items()}}
     return SecurePlan(secrets_dir=d, tls=tls, router=router, clients=clients, users=users, files=files)
@@ -225,7 +229,7 @@ class SecretsDir:
     """A private temporary directory holding a plan's files and certificates, removed on exit.
 
     `with SecretsDir(sc) as sd:` gives `sd.plan` (its `secrets_dir` is this directory) and
-    `sd.env(process)`: the environment entry that points a child process at its own config file."""
+    `sd.env(user)`: the environment entry that points a child process at its own config file."""
 
     def __init__(self, sc: Scenario, *, tls: bool = True, hosts: tuple[str, ...] = TLS_HOSTS) -> None:
         self.sc = sc
@@ -247,9 +251,9 @@ class SecretsDir:
             raise
         return self
 
-    def env(self, process: str) -> dict[str, str]:
+    def env(self, user: str) -> dict[str, str]:
         assert self.plan is not None
-        return {EXTRA_ENV: self.plan.config_file(process)}
+        return {EXTRA_ENV: self.plan.config_file(user)}
 
     def remove(self) -> None:
         if self.path is not None:

@@ -77,26 +77,26 @@ def test_a_session_without_credentials_cannot_connect(secure_router):
     _, sd, ep = secure_router
     assert refused(client(sd, ep, None))  # TLS is fine (it has the CA), but no username
     # the same with a password and no user, and with a user the router does not know
-    assert refused(client(sd, ep, None, **{"transport/auth/usrpwd/password": sd.plan.clients["r1"][
+    assert refused(client(sd, ep, None, **{"transport/auth/usrpwd/password": sd.plan.clients[robot_user("r1")][
         "transport/auth/usrpwd/password"]}))
     assert refused(client(sd, ep, None, **{"transport/auth/usrpwd/user": "robot-r9",
                                            "transport/auth/usrpwd/password": "x"}))
     # with its own credentials r1 gets in, over TLS
-    with zenoh.open(client(sd, ep, "r1")) as session:
+    with zenoh.open(client(sd, ep, robot_user("r1"))) as session:
         assert [str(link.dst) for link in session.info.links()] == [ep]
 
 
 def test_a_wrong_password_is_refused(secure_router):
     _, sd, ep = secure_router
-    r1_password = sd.plan.clients["r1"]["transport/auth/usrpwd/password"]
-    assert refused(client(sd, ep, "r1", **{"transport/auth/usrpwd/password": r1_password + "x"}))
+    r1_password = sd.plan.clients[robot_user("r1")]["transport/auth/usrpwd/password"]
+    assert refused(client(sd, ep, robot_user("r1"), **{"transport/auth/usrpwd/password": r1_password + "x"}))
     # another process's password does not open r1's account either
-    assert refused(client(sd, ep, "r1", **{"transport/auth/usrpwd/password":
-                                           sd.plan.clients["r2"]["transport/auth/usrpwd/password"]}))
+    assert refused(client(sd, ep, robot_user("r1"), **{"transport/auth/usrpwd/password":
+                                           sd.plan.clients[robot_user("r2")]["transport/auth/usrpwd/password"]}))
     # and plain TCP, or TLS without our CA, does not reach the router at all
     assert refused(zenoh_config("client", connect=[ep.replace("tls/", "tcp/")], extra={
-        k: v for k, v in sd.plan.clients["r1"].items() if "tls" not in k}))
-    assert refused(client(sd, ep, "r1", **{"transport/link/tls/root_ca_certificate": None}))
+        k: v for k, v in sd.plan.clients[robot_user("r1")].items() if "tls" not in k}))
+    assert refused(client(sd, ep, robot_user("r1"), **{"transport/link/tls/root_ca_certificate": None}))
 
 
 def test_r2_publishing_on_r1s_key_reaches_no_one(procs, secure_router):
@@ -108,8 +108,8 @@ def test_r2_publishing_on_r1s_key_reaches_no_one(procs, secure_router):
     tel_q: queue.Queue = queue.Queue()
     r3_q: queue.Queue = queue.Queue()
     with (open_when_up(client(sd, ep, RECORDER)) as rec, zenoh.open(client(sd, ep, MONITOR)) as mon,
-          zenoh.open(client(sd, ep, "r1")) as r1, zenoh.open(client(sd, ep, "r2")) as r2,
-          zenoh.open(client(sd, ep, "r3")) as r3):
+          zenoh.open(client(sd, ep, robot_user("r1"))) as r1, zenoh.open(client(sd, ep, robot_user("r2"))) as r2,
+          zenoh.open(client(sd, ep, robot_user("r3"))) as r3):
         rec.declare_subscriber(f"pathsync/{FLEET}/**", lambda s: rec_q.put((str(s.key_expr), s.payload.to_bytes())))
         rec_alive: list[str] = []
         rec.liveliness().declare_subscriber(alive_key(FLEET, "*"), lambda s: rec_alive.append(str(s.key_expr)),
@@ -123,7 +123,7 @@ def test_r2_publishing_on_r1s_key_reaches_no_one(procs, secure_router):
         tokens = [r1.liveliness().declare_token(alive_key(FLEET, "r1")),
                   r3.liveliness().declare_token(alive_key(FLEET, "r3"))]
         agent = procs.start(pathsync("agent", PAPER, "--robot", "r4", "--connect", ep, "--epoch", "now",
-                                     "--duration", "600"), env=dict(os.environ, **sd.env("r4")))
+                                     "--duration", "600"), env=dict(os.environ, **sd.env(robot_user("r4"))))
         first = msgpack.unpackb(tel_q.get(timeout=30), raw=False)  # r4 runs its control loop
         t0 = first["t"] + 0.5
         forged = r2.declare_publisher(s_key(FLEET, "r1"))
@@ -201,6 +201,22 @@ def test_plans_draw_fresh_passwords_and_never_show_them():
     assert not any(p in json.dumps(a.router) for p in pw)  # the router has the dictionary file, by path
 
 
+def test_robots_named_like_the_other_processes_get_their_own_accounts(tmp_path):
+    from test_agent_wire import scenario
+
+    text = scenario(tmp_path).read_text()
+    for old, new in (("r1", "recorder"), ("r2", "monitor"), ("r3", "router")):
+        text = text.replace(f'"{old}"', f'"{new}"').replace(f"robots.{old}", f"robots.{new}")
+    (tmp_path / "named.toml").write_text(text)
+    sc = load_scenario(tmp_path / "named.toml")
+    assert sc.robot_ids == ("recorder", "monitor", "router")
+    p = plan(sc, secrets_dir="x")
+    assert sorted(p.clients) == sorted(p.users) == ["monitor", "recorder", "robot-monitor", "robot-recorder",
+                                                    "robot-router"]
+    assert len(p.files) == 1 + 1 + 5  # users.txt, router.json and one file per user
+    assert len({c["transport/auth/usrpwd/password"] for c in p.clients.values()}) == 5
+
+
 def test_secrets_dir_is_private_and_removed(tmp_path, monkeypatch):
     import tempfile
 
@@ -210,7 +226,7 @@ def test_secrets_dir_is_private_and_removed(tmp_path, monkeypatch):
         assert stat.S_IMODE(sd.path.stat().st_mode) == 0o700
         names = sorted(p.name for p in sd.path.iterdir())
         assert names == sorted(["users.txt", "router.json", "recorder.json", "monitor.json", "ca.pem", "router.pem",
-                                "router.key", *(f"r{i}.json" for i in range(1, 5))])
+                                "router.key", *(f"robot-r{i}.json" for i in range(1, 5))])
         assert {p.name: stat.S_IMODE(p.stat().st_mode) for p in sd.path.iterdir()} == {n: 0o600 for n in names}
         path = sd.path
     assert not path.exists()
