@@ -162,8 +162,11 @@ def cmd_up(args: argparse.Namespace) -> int:
 
     try:
         d, metrics, complete = run_fleet(sc, args.out, opts)
-    except (FleetError, SecureError) as exc:
+    except FleetError as exc:
         print(f"pathsync up: {exc} (logs in {args.out}/logs)", file=sys.stderr)
+        return 1
+    except SecureError as exc:  # before any process started
+        print(f"pathsync up: {exc}", file=sys.stderr)
         return 1
     sp = metrics.get("final_spread")
     speeds = metrics.get("final_speed_mps") or {}
