@@ -154,13 +154,22 @@ def cmd_up(args: argparse.Namespace) -> int:
     unknown = [r for r in late if r not in sc.topology.index]
     if unknown:
         raise InputError([Problem(args.scenario, "robots", f"--late names no robot of this scenario: {unknown[0]!r}")])
+    if args.secure and args.mode == "peer":
+        from sim.secure import PEER_MODE_MESSAGE
+
+        raise InputError([Problem("pathsync up", "", PEER_MODE_MESSAGE)])
     opts = FleetOptions(time_scale=args.time_scale, duration_s=args.duration, mode=args.mode, port=args.port,
                         late_s=late, compare_sim=not args.no_compare, publish_rate_hz=args.publish_rate,
-                        compensate_delay=args.compensate_delay, stagger=args.stagger)
+                        compensate_delay=args.compensate_delay, stagger=args.stagger, secure=args.secure)
+    from sim.secure import SecureError
+
     try:
         d, metrics, complete = run_fleet(sc, args.out, opts)
     except FleetError as exc:
         print(f"pathsync up: {exc} (logs in {args.out}/logs)", file=sys.stderr)
+        return 1
+    except SecureError as exc:  # before any process started
+        print(f"pathsync up: {exc}", file=sys.stderr)
         return 1
     sp = metrics.get("final_spread")
     speeds = metrics.get("final_speed_mps") or {}
@@ -260,6 +269,9 @@ def build_parser() -> argparse.ArgumentParser:
     u.add_argument("--stagger", action="store_true",
                    help="spread the robots' ticks over the first half of each control step, so that they do "
                         "not all compute and send at the same instant")
+    u.add_argument("--secure", action="store_true",
+                   help="per-process Zenoh credentials, default-deny access control at the router, TLS links "
+                        "(client mode only)")
     u.set_defaults(func=cmd_up)
 
     e = sub.add_parser("export", help="derive timeseries.csv from a recording.mcap")
