@@ -77,6 +77,7 @@ class AgentOptions:
     resume_state: dict[str, float] | None = None  # a restart with state "resume": start from this state
     resume_file: str | None = None  # ... or from the state in this file, read at start_at_s
     start_at_s: float | None = None  # a process started ahead of its restart: appear only at this time
+    connect_retry: bool = False  # wait for the router instead of failing at once (containers)
 
 
 class AgentProcess:
@@ -270,7 +271,7 @@ def run_agent(sc: Scenario, opts: AgentOptions) -> int:
     import zenoh
 
     die_with_parent()
-    conf = zenoh_config(opts.mode, listen=opts.listen, connect=opts.connect)
+    conf = zenoh_config(opts.mode, listen=opts.listen, connect=opts.connect, connect_retry=opts.connect_retry)
 
     async def main() -> int:
         agent = AgentProcess(sc, opts, lambda epoch: ScaledWallClock(epoch, opts.time_scale))

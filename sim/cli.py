@@ -118,7 +118,7 @@ def cmd_agent(args: argparse.Namespace) -> int:
     opts = AgentOptions(robot=args.robot, mode=mode, connect=connect, listen=tuple(args.listen or ()),
                         time_scale=args.time_scale, epoch_unix=epoch, duration_s=args.duration,
                         compensate_delay=args.compensate_delay, resume_state=resume, resume_file=resume_file,
-                        start_at_s=args.start_at,
+                        start_at_s=args.start_at, connect_retry=args.connect_retry,
                         **({"publish_rate_hz": args.publish_rate} if args.publish_rate else {}))
     return run_agent(sc, opts)
 
@@ -126,13 +126,14 @@ def cmd_agent(args: argparse.Namespace) -> int:
 def cmd_router(args: argparse.Namespace) -> int:
     from sim.router import run_router
 
-    return run_router(tuple(args.listen or (DEFAULT_ROUTER,)))
+    return run_router(tuple(args.listen or (DEFAULT_ROUTER,)), exit_on=args.exit_on)
 
 
 def cmd_record(args: argparse.Namespace) -> int:
     from sim.recorder import run_recorder
 
-    return run_recorder(args.fleet, list(args.connect or ()), args.out, mode=args.mode, listen=list(args.listen or ()))
+    return run_recorder(args.fleet, list(args.connect or ()), args.out, mode=args.mode, listen=list(args.listen or ()),
+                        connect_retry=args.connect_retry)
 
 
 def _late(text: str) -> tuple[str, float]:
@@ -222,10 +223,13 @@ def build_parser() -> argparse.ArgumentParser:
                    '{"x", "y", "psi", "v", "r", "s"} as in telemetry, or @FILE holding it, read at the start')
     a.add_argument("--start-at", type=float, metavar="T", help="stay off the wire until simulated time T "
                    "(a restarted process started ahead of time; needs --epoch)")
+    a.add_argument("--connect-retry", action="store_true", help="wait, retrying, until a --connect endpoint "
+                   "answers (a container started before its router)")
     a.set_defaults(func=cmd_agent)
 
     ro = sub.add_parser("router", help="run a Zenoh router (mode router)")
     ro.add_argument("--listen", action="append", metavar="ENDPOINT", help=f"default {DEFAULT_ROUTER}")
+    ro.add_argument("--exit-on", metavar="KEY", help="exit when something is put on this key")
     ro.set_defaults(func=cmd_router)
 
     rc = sub.add_parser("record", help="record a fleet to MCAP (started by `up`)")
@@ -234,6 +238,7 @@ def build_parser() -> argparse.ArgumentParser:
     rc.add_argument("--listen", action="append", metavar="ENDPOINT")
     rc.add_argument("--mode", choices=("client", "peer"), default="client")
     rc.add_argument("--out", required=True, help="the .mcap file to write")
+    rc.add_argument("--connect-retry", action="store_true", help="wait, retrying, until a --connect endpoint answers")
     rc.set_defaults(func=cmd_record)
 
     u = sub.add_parser("up", help="run the fleet: router, recorder and one process per robot")
@@ -267,6 +272,8 @@ def build_parser() -> argparse.ArgumentParser:
     add_netsim(sub)
     from sim.sweep import add_subcommand as add_sweep  # grids of runs over scenario parameters
     add_sweep(sub)
+    from sim.compose import add_subcommands as add_compose  # docker-compose fleets
+    add_compose(sub)
     return p
 
 

@@ -158,7 +158,8 @@ class Recorder:
         self.fh.flush()
 
 
-def run_recorder(fleet: str, connect: list[str], out: str, *, mode: str = "client", listen: list[str] | None = None) -> int:
+def run_recorder(fleet: str, connect: list[str], out: str, *, mode: str = "client", listen: list[str] | None = None,
+                 connect_retry: bool = False) -> int:
     import zenoh
 
     die_with_parent()
@@ -182,7 +183,7 @@ def run_recorder(fleet: str, connect: list[str], out: str, *, mode: str = "clien
                 except RuntimeError:  # the loop has closed
                     pass
 
-            conf = zenoh_config(mode, connect=connect, listen=listen or ())
+            conf = zenoh_config(mode, connect=connect, listen=listen or (), connect_retry=connect_retry)
             with zenoh.open(conf) as session:
                 # thousands of samples a second: queued by Zenoh, drained here in batches, no callback each
                 sub = session.declare_subscriber(f"pathsync/{fleet}/**", zenoh.handlers.FifoChannel(QUEUE))

@@ -11,7 +11,10 @@ from agent.process import die_with_parent
 from agent.zconfig import DEFAULT_ROUTER, zenoh_config
 
 
-def run_router(listen: Sequence[str] = (DEFAULT_ROUTER,), extra: dict[str, object] | None = None) -> int:
+def run_router(listen: Sequence[str] = (DEFAULT_ROUTER,), extra: dict[str, object] | None = None,
+               exit_on: str | None = None) -> int:
+    """Route until SIGTERM or SIGINT, or, with `exit_on`, until something is put on that key (a
+    compose fleet's recorder says so when the run directory is written)."""
     import zenoh
 
     die_with_parent()
@@ -19,8 +22,13 @@ def run_router(listen: Sequence[str] = (DEFAULT_ROUTER,), extra: dict[str, objec
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
     signal.signal(signal.SIGINT, lambda *_: stop.set())
     with zenoh.open(zenoh_config("router", listen=listen, extra=extra)) as session:
+        sub = session.declare_subscriber(exit_on, lambda _sample: stop.set()) if exit_on else None
         print(f"router {session.zid()} listening on {', '.join(listen)}", flush=True)
-        stop.wait()
+        while not stop.wait(0.5):  # a timeout keeps the main thread able to run the signal handlers
+            pass
+        if sub is not None:
+            sub.undeclare()
+            print(f"router: {exit_on} said the run is over", flush=True)
     return 0
 
 
