@@ -23,7 +23,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import subprocess
 import sys
 import time
@@ -94,6 +93,7 @@ def run_host_faults(sc, compose_file: str, run_dir: str, *, project: str | None 
         if delay > 0:
             time.sleep(delay)
         t = (time.time() - epoch) * k
+        t_wall = time.monotonic()
         cid = ids[ch.robot]
         if ch.kind == "crash":
             docker("kill", "--signal", "SIGKILL", cid)
@@ -108,10 +108,12 @@ def run_host_faults(sc, compose_file: str, run_dir: str, *, project: str | None 
         else:
             docker("start", cid)
             detail = "docker start, fresh" + (" (resume is not supported in compose)" if ch.state == "resume" else "")
-        line = {"t": round(t, 6), "kind": ch.kind, "robot": ch.robot, "detail": f"{detail} {cid[:12]} at_s={ch.t:g}"}
+        took = f"{(time.monotonic() - t_wall) * 1000:.0f} ms"
+        line = {"t": round(t, 6), "kind": ch.kind, "robot": ch.robot,
+                "detail": f"{detail} {cid[:12]} ({took}) at_s={ch.t:g}"}
         with open(d / HOST_FAULTS_FILE, "a") as fh:
             fh.write(json.dumps(line) + "\n")
-        print(f"compose-faults: t = {t:.3f} s: {ch.kind} {ch.robot} ({detail})", flush=True)
+        print(f"compose-faults: t = {t:.3f} s: {ch.kind} {ch.robot} ({detail}, {took})", flush=True)
     return 0
 
 
