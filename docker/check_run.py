@@ -1,4 +1,4 @@
-"""Check the run directory a compose fleet wrote when one robot was killed mid-run (docker/e2e.sh).
+"""Check the run directory a compose fleet wrote, with one robot killed mid-run or not (docker/e2e.sh).
 
     python docker/check_run.py RUN_DIR --scenario scenarios/faults/crash.toml
 
@@ -20,7 +20,9 @@ after the kill, the survivors re-synchronised:
   - their final spread at most SPREAD_AFTER and smaller than at the kill;
   - their final speeds within SPEED_AFTER_MPS of lambda_i * va_hat;
 and the run is whole: no INCOMPLETE marker, a complete recording, every robot recorded
-from t = 0.  Exit 0 if every check holds, 1 otherwise; the last line is JSON.
+from t = 0.  A scenario without a crash (scenarios/paper.toml) is checked up to its end as
+"before the kill", and at its end: spread at most SPREAD_FINAL, speeds within
+SPEED_FINAL_MPS of lambda_i * va_hat.  Exit 0 if every check holds, 1 otherwise; the last line is JSON.
 """
 
 from __future__ import annotations
@@ -49,6 +51,8 @@ GAMMA_VS_SIM = 0.05
 STOP_AFTER_S = 1.0
 SPREAD_AFTER = 0.01       # pathsync netsim: 0.00037 at t = 80 s
 SPEED_AFTER_MPS = 0.05    # pathsync netsim: 0.0025
+SPREAD_FINAL = 0.01       # no crash, at the end (t = 60 s): pathsync sim 0.0008, as tests/test_fleet.py asks
+SPEED_FINAL_MPS = 0.02    # likewise
 
 
 def spread(g: np.ndarray) -> np.ndarray:
@@ -65,10 +69,8 @@ def main(argv: list[str] | None = None) -> int:
     sc = load_scenario(args.scenario)
     sched = schedule_of(sc)
     crashes = [c for c in (sched.node_changes() if sched else []) if c.kind == "crash"]
-    if not crashes:
-        print(f"{args.scenario}: no crash in the scenario's [faults] table", file=sys.stderr)
-        return 2
-    killed, t_kill = crashes[0].robot, crashes[0].t
+    # without a crash (the paper's own scenario) the whole run is "before the kill"
+    killed, t_kill = (crashes[0].robot, crashes[0].t) if crashes else ("", sc.duration_s + sc.dt_s)
     nominal = nominal_speeds(sc)
     results: list[tuple[str, bool, str]] = []
 
@@ -110,9 +112,21 @@ def main(argv: list[str] | None = None) -> int:
     dg = np.abs(g[before][ia] - ref["gamma"][ib][:, order])
     dg_max = float(np.nanmax(dg)) if dg.size else float("nan")
     sp_ref = float(spread(ref["gamma"])[ib[-1]]) if ib.size else float("nan")
-    check("gamma matches pathsync sim before the kill", dg.size > 0 and dg_max <= GAMMA_VS_SIM,
+    check("gamma matches pathsync sim" + (" before the kill" if killed else ""), dg.size > 0 and dg_max <= GAMMA_VS_SIM,
           f"max |gamma - gamma_sim| {dg_max:.4f} <= {GAMMA_VS_SIM} over {common.size} records; sim spread at "
           f"t = {common[-1] if common.size else None} s: {sp_ref:.4f}")
+
+    if not killed:
+        k = len(ts.t) - 1
+        errs_end = {r: float(v[k, cols[r]] - nominal[r]) for r in sc.robot_ids}
+        check(f"the paper's convergence at t = {ts.t[k]:g} s", ts.t[k] == sc.duration_s and sp[k] <= SPREAD_FINAL
+              and max(abs(e) for e in errs_end.values()) <= SPEED_FINAL_MPS,
+              f"spread {sp[k]:.5f} <= {SPREAD_FINAL}; speeds " + ", ".join(f"{r} {v[k, cols[r]]:.4f}" for r in sc.robot_ids)
+              + f", max error {max(abs(e) for e in errs_end.values()):.4f} <= {SPEED_FINAL_MPS}")
+        return report(results, {"run_dir": str(d), "t_final_s": float(ts.t[k]), "final_spread": round(float(sp[k]), 6),
+                                "final_speeds_mps": {r: round(float(v[k, cols[r]]), 4) for r in sc.robot_ids},
+                                "max_gamma_diff_vs_sim": round(dg_max, 5),
+                                "deadline_miss_fraction": metrics.get("deadline_miss_fraction")})
 
     # the kill
     events = list(csv.DictReader(open(d / "events.csv")))
@@ -141,16 +155,19 @@ def main(argv: list[str] | None = None) -> int:
     check("survivors' final speeds", max(abs(e) for e in errs_end.values()) <= SPEED_AFTER_MPS,
           ", ".join(f"{r} {v[k_end, cols[r]]:.4f}" for r in survivors)
           + f"; max error {max(abs(e) for e in errs_end.values()):.4f} <= {SPEED_AFTER_MPS}")
-    failed = [name for name, ok, _ in results if not ok]
-    summary = {"run_dir": str(d), "killed": killed, "t_kill_s": t_kill,
+    return report(results, {"run_dir": str(d), "killed": killed, "t_kill_s": t_kill,
                "speeds_before_kill_mps": {r: round(float(v[kb, cols[r]]), 4) for r in sc.robot_ids},
                "spread_before_kill": round(float(sp[kb]), 5), "max_gamma_diff_vs_sim_before_kill": round(dg_max, 5),
                "survivors_spread_end": round(sp_end, 6),
                "survivors_speeds_end_mps": {r: round(float(v[k_end, cols[r]]), 4) for r in survivors},
                "deadline_miss_fraction": metrics.get("deadline_miss_fraction"),
-               "startup_s": meta.get("startup_s"), "checks": len(results), "failed": failed}
+               "startup_s": meta.get("startup_s")})
+
+
+def report(results: list[tuple[str, bool, str]], summary: dict) -> int:
+    failed = [name for name, ok, _ in results if not ok]
     print(("check_run: all checks passed" if not failed else f"check_run: FAILED: {', '.join(failed)}"))
-    print(json.dumps(summary))
+    print(json.dumps({**summary, "checks": len(results), "failed": failed}))
     return 1 if failed else 0
 
 

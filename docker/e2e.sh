@@ -15,13 +15,16 @@
 #     python3-venv) by debootstrap from the Debian mirror apt uses here, cached as a tarball
 #     in .cache/docker/ (git-ignored) and imported; the pathsync image on it, from wheels
 #     built on the host (docker/wheels.sh), with DOCKER_BUILDKIT=0 and no network.
-# Then it brings up the fleet of scenarios/faults/crash.toml (the paper's four robots, with
+# Then it runs the committed docker/compose.yaml (scenarios/paper.toml) as a user would, with
+# `docker compose up` in the foreground, and checks the paper's convergence; and it brings up
+# the fleet of scenarios/faults/crash.toml (the paper's four robots, with
 # failure detection; r2 crashes at t = 20 s) at time scale K (PATHSYNC_E2E_TIME_SCALE,
 # default 5), kills r2's container from the host when its time comes (pathsync
 # compose-faults: docker kill), waits for the recorder to write the run directory and checks
 # it (docker/check_run.py): the run before the kill matched the paper's convergence and the
 # survivors re-synchronised.  It also checks that `docker compose config` accepts
-# docker/compose.yaml.  The checked run directory is copied to runs/docker-e2e/.
+# docker/compose.yaml.  The checked run directories are copied to runs/docker-e2e-paper/ and
+# runs/docker-e2e/.
 #
 # Everything it made is torn down on every exit, failure included (trap): the containers, the
 # network, the images, the daemon it started and its temporary folders.  A run killed before
@@ -84,6 +87,7 @@ cleanup() {
             [ "$rc" -ne 0 ] && { log "fleet logs (tail):"; tail -n 40 "$tmp/fleet.log" >&2; }
             docker compose -f "$compose_file" down --volumes --remove-orphans --rmi all -t 5 > /dev/null 2>&1
         fi
+        docker compose -f docker/compose.yaml -p "$project-paper" down --volumes --remove-orphans -t 5 > /dev/null 2>&1
         docker ps -aq | xargs -r docker rm -f > /dev/null 2>&1
         docker network prune -f > /dev/null 2>&1
         docker images -q | xargs -r docker rmi -f > /dev/null 2>&1
@@ -173,14 +177,21 @@ log "docker compose config accepts docker/compose.yaml and the fleet's $compose_
 docker compose -f "$compose_file" build -q router >&2
 log "image pathsync:local built ($(docker image inspect -f '{{.Size}}' pathsync:local | awk '{printf "%.0f MB", $1/1e6}'))"
 
-# -- the fleet, under the machine's lock for CPU-heavy runs -----------------------------------
+# -- the fleets, under the machine's lock for CPU-heavy runs ----------------------------------
 exec 9> "$lock"
 log "waiting for $lock"
 flock 9
+# 1. the committed docker/compose.yaml as a user runs it: `up` in the foreground returns by
+#    itself once the recorder has written the run directory (the router exits then)
+log "fleet up: docker/compose.yaml (scenarios/paper.toml) at time scale $k"
+PATHSYNC_RUNS=$tmp/runs timeout 300 docker compose -f docker/compose.yaml -p "$project-paper" up --pull never \
+    --no-build --no-color > "$tmp/paper.log" 2>&1 || { tail -n 30 "$tmp/paper.log" >&2; exit 1; }
+grep -E 'record-run: (every robot|wrote)' "$tmp/paper.log" >&2
+docker compose -f docker/compose.yaml -p "$project-paper" down -t 5 > /dev/null 2>&1
+# 2. the crash scenario's fleet, r2 killed from the host at t = 20 s
 log "fleet up: $scenario at time scale $k"
 since=$(date +%s.%N)
-docker compose -f "$compose_file" up -d --pull never --no-build 2>&1 | grep -v '^ *$' >&2 || true
-docker compose -f "$compose_file" ps --format '{{.Service}} {{.State}}' >&2
+docker compose -f "$compose_file" up -d --pull never --no-build 2>&1 | grep -E 'Started|Healthy|Error' | sort | uniq -c >&2
 "$py" -m sim.cli compose-faults "$scenario" -f "$compose_file" --run-dir "$run_dir" --since "$since" --timeout 180 >&2
 recorder=$(docker compose -f "$compose_file" ps -a -q recorder)
 rc=$(timeout 180 docker wait "$recorder")
@@ -192,9 +203,13 @@ router=$(docker compose -f "$compose_file" ps -a -q router)
 timeout 30 docker wait "$router" > /dev/null
 log "fleet done: the recorder wrote $run_dir and the router exited"
 
-# -- the check ------------------------------------------------------------------------------
-rm -rf runs/docker-e2e
+# -- the checks -----------------------------------------------------------------------------
+rm -rf runs/docker-e2e runs/docker-e2e-paper
 mkdir -p runs
+cp -r "$tmp/runs/compose-paper" runs/docker-e2e-paper
+cp "$tmp/paper.log" runs/docker-e2e-paper/logs/compose.log
 cp -r "$run_dir" runs/docker-e2e
+docker compose -f "$compose_file" logs --no-color > runs/docker-e2e/logs/compose.log 2>&1
+"$py" docker/check_run.py runs/docker-e2e-paper --scenario scenarios/paper.toml
 "$py" docker/check_run.py runs/docker-e2e --scenario "$scenario"
 log "passed in $(( $(date +%s) - t_start )) s"
