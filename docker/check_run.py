@@ -11,7 +11,9 @@ scenario (the ideal fleet, which has no fault until then):
     lambda_i * va_hat (the paper's [1, 2, 3, 4] m/s);
   - the coordination spread max gamma - min gamma there at most SPREAD_BEFORE, and shrunk
     at least SHRINK times since t = 5 s;
-  - the fleet's gamma within GAMMA_VS_SIM of the simulator's at every record before the kill;
+  - the formation, each gamma_i less the fleet's mean, within FORMATION_VS_SIM of the
+    simulator's at every record before the kill, and gamma itself within GAMMA_VS_SIM (a common
+    lag: information of age tau slows every robot alike);
 the kill:
   - events.csv has the host's crash of that robot, and its telemetry stops within
     STOP_AFTER_S simulated seconds of the crash time;
@@ -47,7 +49,8 @@ from sim.timeseries import Timeseries  # noqa: E402
 SPEED_BEFORE_MPS = 0.15   # pathsync sim: at most 0.07 off at t = 19.9 s
 SPREAD_BEFORE = 0.10      # pathsync sim: 0.046 at t = 19.9 s
 SHRINK = 5.0              # pathsync sim: 0.79 at t = 5 s -> 0.046, 17x
-GAMMA_VS_SIM = 0.05
+FORMATION_VS_SIM = 0.03   # measured 0.006-0.010
+GAMMA_VS_SIM = 0.1        # a common lag behind the simulator: measured 0.008-0.028 (growing with t)
 STOP_AFTER_S = 1.0
 SPREAD_AFTER = 0.01       # pathsync netsim: 0.00037 at t = 80 s
 SPEED_AFTER_MPS = 0.05    # pathsync netsim: 0.0025
@@ -109,11 +112,18 @@ def main(argv: list[str] | None = None) -> int:
     ref = simulate(sc, duration_s=t_kill).timeseries
     common, ia, ib = np.intersect1d(np.round(ts.t[before], 9), np.round(ref.t, 9), return_indices=True)
     order = [ref.robots.index(r) for r in ts.robots]
-    dg = np.abs(g[before][ia] - ref["gamma"][ib][:, order])
+    ga, gs = g[before][ia], ref["gamma"][ib][:, order]
+    dg = np.abs(ga - gs)
+    # the formation: each gamma_i about the fleet's mean, which a common lag (information of age
+    # tau slows every robot alike, README "Speeds on the fleet") leaves alone
+    dform = np.abs((ga - np.nanmean(ga, axis=1, keepdims=True)) - (gs - gs.mean(axis=1, keepdims=True)))
     dg_max = float(np.nanmax(dg)) if dg.size else float("nan")
+    dform_max = float(np.nanmax(dform)) if dform.size else float("nan")
     sp_ref = float(spread(ref["gamma"])[ib[-1]]) if ib.size else float("nan")
-    check("gamma matches pathsync sim" + (" before the kill" if killed else ""), dg.size > 0 and dg_max <= GAMMA_VS_SIM,
-          f"max |gamma - gamma_sim| {dg_max:.4f} <= {GAMMA_VS_SIM} over {common.size} records; sim spread at "
+    check("formation matches pathsync sim" + (" before the kill" if killed else ""),
+          dg.size > 0 and dform_max <= FORMATION_VS_SIM and dg_max <= GAMMA_VS_SIM,
+          f"max |(gamma_i - mean) - sim's| {dform_max:.4f} <= {FORMATION_VS_SIM}, max |gamma - gamma_sim| "
+          f"{dg_max:.4f} <= {GAMMA_VS_SIM} over {common.size} records; sim spread at "
           f"t = {common[-1] if common.size else None} s: {sp_ref:.4f}")
 
     if not killed:
@@ -126,6 +136,7 @@ def main(argv: list[str] | None = None) -> int:
         return report(results, {"run_dir": str(d), "t_final_s": float(ts.t[k]), "final_spread": round(float(sp[k]), 6),
                                 "final_speeds_mps": {r: round(float(v[k, cols[r]]), 4) for r in sc.robot_ids},
                                 "max_gamma_diff_vs_sim": round(dg_max, 5),
+                                "max_formation_diff_vs_sim": round(dform_max, 5),
                                 "deadline_miss_fraction": metrics.get("deadline_miss_fraction")})
 
     # the kill
@@ -158,6 +169,7 @@ def main(argv: list[str] | None = None) -> int:
     return report(results, {"run_dir": str(d), "killed": killed, "t_kill_s": t_kill,
                "speeds_before_kill_mps": {r: round(float(v[kb, cols[r]]), 4) for r in sc.robot_ids},
                "spread_before_kill": round(float(sp[kb]), 5), "max_gamma_diff_vs_sim_before_kill": round(dg_max, 5),
+               "max_formation_diff_vs_sim_before_kill": round(dform_max, 5),
                "survivors_spread_end": round(sp_end, 6),
                "survivors_speeds_end_mps": {r: round(float(v[k_end, cols[r]]), 4) for r in survivors},
                "deadline_miss_fraction": metrics.get("deadline_miss_fraction"),
