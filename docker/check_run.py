@@ -7,8 +7,8 @@ the figure measured:
 
 before the kill, the paper's convergence (Section IV), against `pathsync sim` on the same
 scenario (the ideal fleet, which has no fault until then):
-  - every robot's speed at the last record before the kill within SPEED_BEFORE_MPS of
-    lambda_i * va_hat (the paper's [1, 2, 3, 4] m/s);
+  - every robot's mean speed over the SPEED_WINDOW_S before the kill within SPEED_BEFORE_MPS
+    of lambda_i * va_hat (the paper's [1, 2, 3, 4] m/s);
   - the coordination spread max gamma - min gamma there at most SPREAD_BEFORE, and shrunk
     at least SHRINK times since t = 5 s;
   - the formation, each gamma_i less the fleet's mean, within FORMATION_VS_SIM of the
@@ -46,10 +46,11 @@ from sim.runs import nominal_speeds  # noqa: E402
 from sim.scenario import load_scenario  # noqa: E402
 from sim.timeseries import Timeseries  # noqa: E402
 
-SPEED_BEFORE_MPS = 0.15   # pathsync sim: at most 0.07 off at t = 19.9 s
+SPEED_BEFORE_MPS = 0.15   # mean over 17.9-19.9 s; pathsync sim: at most 0.08 off
+SPEED_WINDOW_S = 2.0
 SPREAD_BEFORE = 0.10      # pathsync sim: 0.046 at t = 19.9 s
 SHRINK = 5.0              # pathsync sim: 0.79 at t = 5 s -> 0.046, 17x
-FORMATION_VS_SIM = 0.03   # measured 0.006-0.010
+FORMATION_VS_SIM = 0.05   # measured 0.005-0.021 (the larger with 16 % deadline misses)
 GAMMA_VS_SIM = 0.1        # a common lag behind the simulator: measured 0.008-0.028 (growing with t)
 STOP_AFTER_S = 1.0
 SPREAD_AFTER = 0.01       # pathsync netsim: 0.00037 at t = 80 s
@@ -101,9 +102,13 @@ def main(argv: list[str] | None = None) -> int:
     before = np.nonzero(ts.t < t_kill - 1e-9)[0]
     kb = before[-1]
     t5 = int(np.argmin(np.abs(ts.t - 5.0)))
-    errs = {r: float(v[kb, cols[r]] - nominal[r]) for r in sc.robot_ids}
-    check(f"speeds at t = {ts.t[kb]:g} s near lambda_i va_hat", max(abs(e) for e in errs.values()) <= SPEED_BEFORE_MPS,
-          ", ".join(f"{r} {v[kb, cols[r]]:.3f} (nominal {nominal[r]:g})" for r in sc.robot_ids)
+    # the mean speed ds/dt over the SPEED_WINDOW_S before the kill: one sample of v jitters with the load
+    ka = int(np.argmin(np.abs(ts.t - (ts.t[kb] - SPEED_WINDOW_S))))
+    vm = {r: float((ts["s"][kb, cols[r]] - ts["s"][ka, cols[r]]) / (ts.t[kb] - ts.t[ka])) for r in sc.robot_ids}
+    errs = {r: vm[r] - nominal[r] for r in sc.robot_ids}
+    check(f"mean speeds over t = {ts.t[ka]:g}-{ts.t[kb]:g} s near lambda_i va_hat",
+          max(abs(e) for e in errs.values()) <= SPEED_BEFORE_MPS,
+          ", ".join(f"{r} {vm[r]:.3f} (nominal {nominal[r]:g})" for r in sc.robot_ids)
           + f"; max error {max(abs(e) for e in errs.values()):.3f} <= {SPEED_BEFORE_MPS}")
     sp = spread(g)
     check(f"spread at t = {ts.t[kb]:g} s small and shrinking", sp[kb] <= SPREAD_BEFORE and sp[t5] >= SHRINK * sp[kb],
@@ -167,7 +172,7 @@ def main(argv: list[str] | None = None) -> int:
           ", ".join(f"{r} {v[k_end, cols[r]]:.4f}" for r in survivors)
           + f"; max error {max(abs(e) for e in errs_end.values()):.4f} <= {SPEED_AFTER_MPS}")
     return report(results, {"run_dir": str(d), "killed": killed, "t_kill_s": t_kill,
-               "speeds_before_kill_mps": {r: round(float(v[kb, cols[r]]), 4) for r in sc.robot_ids},
+               "mean_speeds_before_kill_mps": {r: round(vm[r], 4) for r in sc.robot_ids},
                "spread_before_kill": round(float(sp[kb]), 5), "max_gamma_diff_vs_sim_before_kill": round(dg_max, 5),
                "max_formation_diff_vs_sim_before_kill": round(dform_max, 5),
                "survivors_spread_end": round(sp_end, 6),

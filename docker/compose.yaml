@@ -30,7 +30,7 @@ services:
     command: [pathsync, record-run, /pathsync/scenario.toml, --connect, "tcp/router:7447", --out, /runs/compose-paper, --time-scale, "${PATHSYNC_TIME_SCALE:-1}"]
     healthcheck:
       test: [CMD, python, -m, sim.health, connected, "7447"]
-      interval: "2s"
+      interval: "10s"
       timeout: "5s"
       retries: 30
       start_period: "60s"
@@ -54,7 +54,7 @@ services:
     command: [pathsync, agent, /pathsync/scenario.toml, --robot, r1, --connect, "tcp/router:7447", --connect-retry, --epoch, announce, --time-scale, "${PATHSYNC_TIME_SCALE:-1}"]
     healthcheck:
       test: [CMD, python, -m, sim.health, connected, "7447"]
-      interval: "2s"
+      interval: "10s"
       timeout: "5s"
       retries: 30
       start_period: "60s"
@@ -72,7 +72,7 @@ services:
     command: [pathsync, agent, /pathsync/scenario.toml, --robot, r2, --connect, "tcp/router:7447", --connect-retry, --epoch, announce, --time-scale, "${PATHSYNC_TIME_SCALE:-1}"]
     healthcheck:
       test: [CMD, python, -m, sim.health, connected, "7447"]
-      interval: "2s"
+      interval: "10s"
       timeout: "5s"
       retries: 30
       start_period: "60s"
@@ -90,7 +90,7 @@ services:
     command: [pathsync, agent, /pathsync/scenario.toml, --robot, r3, --connect, "tcp/router:7447", --connect-retry, --epoch, announce, --time-scale, "${PATHSYNC_TIME_SCALE:-1}"]
     healthcheck:
       test: [CMD, python, -m, sim.health, connected, "7447"]
-      interval: "2s"
+      interval: "10s"
       timeout: "5s"
       retries: 30
       start_period: "60s"
@@ -108,7 +108,7 @@ services:
     command: [pathsync, agent, /pathsync/scenario.toml, --robot, r4, --connect, "tcp/router:7447", --connect-retry, --epoch, announce, --time-scale, "${PATHSYNC_TIME_SCALE:-1}"]
     healthcheck:
       test: [CMD, python, -m, sim.health, connected, "7447"]
-      interval: "2s"
+      interval: "10s"
       timeout: "5s"
       retries: 30
       start_period: "60s"

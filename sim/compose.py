@@ -69,7 +69,9 @@ class ComposeOptions:
     build_context: str = "docker"  # the folder with the Dockerfile and wheels/ (relative likewise)
     run_name: str | None = None  # the run directory under runs_dir (default: compose-<scenario name>)
     project: str | None = None  # the compose project name (default: pathsync-<fleet>)
-    healthcheck_interval_s: float = 2.0
+    healthcheck_interval_s: float = 2.0  # the router's: the other services start once it is healthy
+    client_healthcheck_interval_s: float = 10.0  # the others' (each check is a process exec'd in the
+    #                                              container: not free on a small machine)
     extra_agent_args: tuple[str, ...] = field(default_factory=tuple)
 
 
@@ -120,11 +122,11 @@ def compose_spec(sc: Scenario, opts: ComposeOptions = ComposeOptions(), out_dir:
     router_ep = f"tcp/router:{opts.router_port}"
     k = f"${{{TIME_SCALE_VAR}:-{opts.time_scale:g}}}"
     port = str(opts.router_port)
-    every = _seconds(opts.healthcheck_interval_s)
 
     def health(check: str) -> dict[str, Any]:
-        return {"test": ["CMD", "python", "-m", "sim.health", check, port], "interval": every, "timeout": "5s",
-                "retries": 30, "start_period": "60s"}
+        every = opts.healthcheck_interval_s if check == "listening" else opts.client_healthcheck_interval_s
+        return {"test": ["CMD", "python", "-m", "sim.health", check, port], "interval": _seconds(every),
+                "timeout": "5s", "retries": 30, "start_period": "60s"}
 
     def base(command: list[str], check: str) -> dict[str, Any]:
         return {"image": opts.image, "pull_policy": "never", "init": True, "command": command,

@@ -249,8 +249,9 @@ def run_record_run(scenario: str, out: str, connect: list[str], time_scale: floa
     print(f"record-run: wrote {d}: final spread {sp if sp is None else format(sp, '.3g')}, speeds "
           + ", ".join(f"{r}={v:.4f}" for r, v in speeds.items() if v is not None), flush=True)
     with zenoh.open(zenoh_config("client", connect=connect, connect_retry=True)) as session:
-        session.put(done_key(sc.fleet), b"done")  # the router exits: the fleet is over
-        time.sleep(0.2)
+        for _ in range(3):  # the router exits: the fleet is over (said thrice: a put just before a close
+            session.put(done_key(sc.fleet), b"done")  # can be lost)
+            time.sleep(0.2)
     return 1 if error else 0 if launch.get("interrupted") is None else 130
 
 
