@@ -91,6 +91,7 @@ class AgentOptions:
     # run tick n at n dt + tick_offset_s (simulated s, in [0, dt)) instead of at n dt: robots given
     # different offsets (`pathsync up --stagger`) do not all wake and send at the same instant
     tick_offset_s: float = 0.0
+    connect_retry: bool = False  # wait for the router instead of failing at once (containers)
 
 
 class AgentProcess:
@@ -339,7 +340,7 @@ def run_agent(sc: Scenario, opts: AgentOptions) -> int:
 
     die_with_parent()
     os.environ.setdefault("ZENOH_RUNTIME", AGENT_ZENOH_RUNTIME)
-    conf = zenoh_config(opts.mode, listen=opts.listen, connect=opts.connect)
+    conf = zenoh_config(opts.mode, listen=opts.listen, connect=opts.connect, connect_retry=opts.connect_retry)
 
     async def main() -> int:
         agent = AgentProcess(sc, opts, lambda epoch: ScaledWallClock(epoch, opts.time_scale))
