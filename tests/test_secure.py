@@ -125,19 +125,26 @@ def test_r2_publishing_on_r1s_key_reaches_no_one(procs, secure_router):
         agent = procs.start(pathsync("agent", PAPER, "--robot", "r4", "--connect", ep, "--epoch", "now",
                                      "--duration", "600"), env=dict(os.environ, **sd.env(robot_user("r4"))))
         first = msgpack.unpackb(tel_q.get(timeout=30), raw=False)  # r4 runs its control loop
-        t0 = first["t"] + 0.5
+        seen = time.monotonic()
+
+        def now_s() -> float:  # r4's simulated time (time scale 1), for plausible time stamps
+            return first["t"] + time.monotonic() - seen
+
         forged = r2.declare_publisher(s_key(FLEET, "r1"))
         forged_token = r2.liveliness().declare_token(alive_key(FLEET, "r9"))  # r2 may declare only its own token
         for k in range(100):
-            t = t0 + 0.02 * k
-            forged.put(SMessage("r1", 1_000_000 + k, 1.0 * t, t).encode())
+            t = now_s()
+            # well-formed and plausible: r4 would take them, were they delivered
+            forged.put(SMessage("r1", round(t / 0.01), 1.0 * t, t).encode())
             r2.put(epoch_key(FLEET), msgpack.packb({"epoch": 0.0}))  # and an epoch, which only the launcher may send
             time.sleep(0.01)
         real = r1.declare_publisher(s_key(FLEET, "r1"))
-        t1 = t0 + 3.0
+        real_seqs = []
+        time.sleep(0.5)
         for k in range(50):
-            t = t1 + 0.02 * k
-            real.put(SMessage("r1", 2_000_000 + k, 1.0 * t, t).encode())
+            t = now_s()
+            real_seqs.append(max(round(t / 0.01), real_seqs[-1] + 1 if real_seqs else 0))
+            real.put(SMessage("r1", real_seqs[-1], 1.0 * t, t).encode())
             time.sleep(0.01)
         time.sleep(1.5)
         last = first
@@ -155,12 +162,12 @@ def test_r2_publishing_on_r1s_key_reaches_no_one(procs, secure_router):
         assert agent.wait(timeout=15) == 0
     r1_seqs = [msgpack.unpackb(p, raw=False)["seq"] for k, p in got if k == s_key(FLEET, "r1")]
     # the recorder heard r1's 50 messages and not one of r2's 100, nor r2's epoch
-    assert r1_seqs == [2_000_000 + k for k in range(50)]
+    assert r1_seqs == real_seqs
     assert not [k for k, _ in got if k == epoch_key(FLEET)]
     # it did hear the agent r4, whose keys its rules allow
     assert any(k == s_key(FLEET, "r4") for k, _ in got)
     # r4 took r1's 50 and nothing else: r2's forgeries never reached its receive path, not even to be dropped
-    assert last["rx"] == {"r1": 50}
+    assert last["rx"] == {"r1": 50}, (last["rx"], last["drops"])
     assert last["drops"] == {}
     # r3 is not r1's neighbour: it may not even subscribe to r1's s
     assert r3_q.empty()
