@@ -1,15 +1,16 @@
 """Soak: a 4-robot fleet at time scale 20 for a long time; RSS and open files of every process.
 
-    python bench/soak.py [--minutes 10] [--time-scale 20] [--sample-s 5] [--scenario scenarios/paper.toml]
+    python bench/soak.py [--minutes 10] [--time-scale 20] [--dt-s 0.02] [--sample-s 5] [--scenario scenarios/paper.toml]
 
 It runs `pathsync up` (launcher, router, recorder, one agent per robot) for the
 given wall time and samples, for every process, its resident memory (VmRSS), its
 open file descriptors, its threads and its CPU time, from /proc, for as long as
 the agents run (not while the launcher writes the run directory afterwards).  After a
-warm-up (the first fifth of the run, at least 10 s) it fits a line to each
-process's RSS and reports the growth in MiB per hour, and the range of its open
-file descriptors.  Growth is "flat" when no process grows by more than
-FLAT_MIB_PER_H and none gains file descriptors after the warm-up.
+warm-up (the first fifth of the run, at least 10 s) it reports each process's
+RSS growth (last sample less the first after the warm-up), the slope of a line
+fitted to its RSS in MiB per hour, and the range of its open file descriptors.
+Growth is "flat" when no process grows by more than FLAT_GROWTH_MIB and none
+gains file descriptors after the warm-up; over a short run the slope is noise.
 
 Prints one line per sample, a summary table, then one JSON line.  It asserts
 nothing: CI runs it for a minute so that it does not rot.
@@ -32,7 +33,7 @@ import numpy as np
 REPO = Path(__file__).resolve().parent.parent
 PAGE = os.sysconf("SC_PAGE_SIZE")
 TICK = os.sysconf("SC_CLK_TCK")
-FLAT_MIB_PER_H = 8.0
+FLAT_GROWTH_MIB = 4.0  # after the warm-up: allocator noise and caches, not a leak
 
 
 def children(pid: int) -> list[int]:
@@ -82,13 +83,25 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--time-scale", type=float, default=20.0)
     ap.add_argument("--sample-s", type=float, default=5.0, help="wall seconds between samples")
     ap.add_argument("--scenario", default="scenarios/paper.toml")
+    ap.add_argument("--dt-s", type=float, default=0.02,
+                    help="control step (default 0.02 s: at time scale 20 the paper's 0.01 s is 2000 ticks per second "
+                         "per robot, more than four agents, a router and a recorder can run on 2 cores)")
     ap.add_argument("--out", help="run directory (default: a temporary one, removed at the end)")
     args = ap.parse_args(argv)
 
     wall_s = args.minutes * 60.0
     tmp = None if args.out else tempfile.TemporaryDirectory(prefix="pathsync-soak-")
     out = Path(args.out) if args.out else Path(tmp.name) / "run"
-    cmd = [sys.executable, "-m", "sim.cli", "up", args.scenario, "--out", str(out),
+    sys.path.insert(0, str(REPO))
+    import tomli_w
+
+    from sim.scenario import load_scenario
+
+    sc = load_scenario(REPO / args.scenario)
+    sc = sc.replace(dt_s=args.dt_s, record_rate_hz=min(sc.record_rate_hz, 1.0 / args.dt_s))
+    scenario_file = Path(tempfile.mkdtemp(prefix="pathsync-soak-sc-")) / "soak.toml"
+    scenario_file.write_text(tomli_w.dumps(sc.to_dict()))
+    cmd = [sys.executable, "-m", "sim.cli", "up", str(scenario_file), "--out", str(out),
            "--time-scale", repr(args.time_scale), "--duration", repr(wall_s * args.time_scale)]
     print("soak:", " ".join(cmd[2:]), flush=True)
     p = subprocess.Popen(cmd, cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
@@ -125,7 +138,7 @@ def main(argv: list[str] | None = None) -> int:
     warm = max(10.0, elapsed / 5.0)
 
     summary: dict[str, dict[str, float | int | None]] = {}
-    print(f"\n{'process':<14}{'RSS start':>10}{'RSS end':>9}{'MiB/h':>8}{'fds':>9}{'threads':>8}{'CPU %':>7}")
+    print(f"\n{'process':<16}{'RSS start':>10}{'RSS end':>9}{'growth':>8}{'MiB/h':>8}{'fds':>9}{'threads':>8}{'CPU %':>7}")
     for key, pts in sorted(series.items()):
         t = np.array([a for a, _ in pts])
         after = t >= warm
@@ -136,6 +149,7 @@ def main(argv: list[str] | None = None) -> int:
         summary[key] = {
             "rss_mib_start": round(float(rss[after][0] if after.any() else rss[0]), 1),
             "rss_mib_end": round(float(rss[-1]), 1),
+            "rss_growth_mib": round(float(rss[-1] - (rss[after][0] if after.any() else rss[0])), 1),
             "rss_slope_mib_per_h": None if slope is None else round(slope, 2),
             "fds_min": int(fds[after].min()) if after.any() else int(fds.min()),
             "fds_max": int(fds[after].max()) if after.any() else int(fds.max()),
@@ -144,15 +158,15 @@ def main(argv: list[str] | None = None) -> int:
             "samples": int(len(pts)),
         }
         m = summary[key]
-        print(f"{key:<14}{m['rss_mib_start']:>10}{m['rss_mib_end']:>9}{str(m['rss_slope_mib_per_h']):>8}"
+        print(f"{key:<16}{m['rss_mib_start']:>10}{m['rss_mib_end']:>9}{m['rss_growth_mib']:>8}{str(m['rss_slope_mib_per_h']):>8}"
               f"{m['fds_min']:>4}-{m['fds_max']:<4}{m['threads_max']:>8}{str(m['cpu_pct']):>7}")
-    slopes = [m["rss_slope_mib_per_h"] for m in summary.values() if m["rss_slope_mib_per_h"] is not None]
-    flat = bool(slopes) and max(slopes) <= FLAT_MIB_PER_H and all(m["fds_max"] == m["fds_min"] for m in summary.values())
+    flat = bool(summary) and all(m["rss_growth_mib"] <= FLAT_GROWTH_MIB and m["fds_max"] == m["fds_min"]
+                                 for m in summary.values())
     metrics = {}
     if (out / "metrics.json").exists():
         metrics = json.loads((out / "metrics.json").read_text())
     result = {
-        "wall_s": round(elapsed, 1), "time_scale": args.time_scale, "exit_code": p.returncode,
+        "wall_s": round(elapsed, 1), "time_scale": args.time_scale, "dt_s": args.dt_s, "exit_code": p.returncode,
         "flat": flat, "warmup_s": round(warm, 1),
         "final_spread": metrics.get("final_spread"), "final_speed_error_max_mps": metrics.get("final_speed_error_max_mps"),
         "deadline_miss_fraction": metrics.get("deadline_miss_fraction"),
@@ -161,10 +175,13 @@ def main(argv: list[str] | None = None) -> int:
     }
     if p.returncode != 0:
         print(output[-2000:], file=sys.stderr)
-    print(f"\nflat: {flat} (no RSS growth above {FLAT_MIB_PER_H:g} MiB/h, no new file descriptors after {warm:.0f} s)")
+    print(f"\nflat: {flat} (no process grew by more than {FLAT_GROWTH_MIB:g} MiB or opened file descriptors "
+          f"after the first {warm:.0f} s)")
     print(json.dumps(result))
     if tmp is not None:
         tmp.cleanup()
+    scenario_file.unlink()
+    scenario_file.parent.rmdir()
     return 0 if p.returncode == 0 else 1
 
 
