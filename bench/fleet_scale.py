@@ -27,7 +27,6 @@ import json
 import os
 import platform
 import re
-import signal
 import subprocess
 import sys
 import tempfile
@@ -36,7 +35,7 @@ from pathlib import Path
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 
-from ringfleet import REPO, children, cpu_s, machine_busy_s, memory_kib, role_of, threads, write_ring_scenario  # noqa: E402
+from ringfleet import REPO, children, stop_group, cpu_s, machine_busy_s, memory_kib, role_of, threads, write_ring_scenario  # noqa: E402
 
 STOP_LINE = re.compile(r"agent (\S+): stopped at tick .*?(\d+) deadline misses.*?late_ms p50 ([\d.]+) p99 ([\d.]+) "
                        r"max ([\d.]+)")
@@ -92,13 +91,7 @@ def run_one(n: int, duration_s: float, mode: str, workdir: Path, extra: list[str
             time.sleep(0.5)
         log = launcher.stdout.read().decode(errors="replace") if launcher.stdout else ""
     finally:
-        if launcher.poll() is None:
-            os.killpg(launcher.pid, signal.SIGTERM)
-            try:
-                launcher.wait(20)
-            except subprocess.TimeoutExpired:
-                os.killpg(launcher.pid, signal.SIGKILL)
-                launcher.wait()
+        stop_group(launcher, 20.0)
     wall = time.time() - t0
     try:
         meta = json.loads((out / "meta.json").read_text())

@@ -35,7 +35,7 @@ from pathlib import Path
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 
-from ringfleet import REPO, write_ring_scenario  # noqa: E402
+from ringfleet import REPO, stop_group, write_ring_scenario  # noqa: E402
 
 SKIP_S = 2.0
 
@@ -143,13 +143,7 @@ def main() -> None:
         up.wait(timeout=args.duration + 120)
     finally:
         for p in (up, pr):
-            if p is not None and p.poll() is None:
-                os.killpg(p.pid, signal.SIGTERM)
-                try:
-                    p.wait(15)
-                except subprocess.TimeoutExpired:
-                    os.killpg(p.pid, signal.SIGKILL)
-                    p.wait()
+            stop_group(p)
     meta = json.loads((work / "run" / "meta.json").read_text())
     epoch_ns = int(meta["epoch_unix"] * 1e9)
     skip_ns = epoch_ns + int(SKIP_S * 1e9)

@@ -11,6 +11,8 @@ from __future__ import annotations
 
 import os
 import random
+import signal
+import subprocess
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parent.parent
@@ -119,3 +121,15 @@ def machine_busy_s() -> float:
     with open("/proc/stat") as fh:
         f = [int(x) for x in fh.readline().split()[1:]]
     return (sum(f[:8]) - f[3] - f[4]) / CLK_TCK
+
+
+def stop_group(p: subprocess.Popen | None, grace_s: float = 15.0) -> None:
+    """SIGTERM the process group a benchmark started (start_new_session), SIGKILL after grace_s."""
+    if p is None or p.poll() is not None:
+        return
+    os.killpg(p.pid, signal.SIGTERM)
+    try:
+        p.wait(grace_s)
+    except subprocess.TimeoutExpired:
+        os.killpg(p.pid, signal.SIGKILL)
+        p.wait()

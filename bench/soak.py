@@ -30,21 +30,12 @@ from pathlib import Path
 
 import numpy as np
 
+from ringfleet import children  # bench/ is this script's folder
+
 REPO = Path(__file__).resolve().parent.parent
 PAGE = os.sysconf("SC_PAGE_SIZE")
 TICK = os.sysconf("SC_CLK_TCK")
 FLAT_GROWTH_MIB = 4.0  # after the warm-up: allocator noise and caches, not a leak
-
-
-def children(pid: int) -> list[int]:
-    out: list[int] = []
-    try:
-        for tid in os.listdir(f"/proc/{pid}/task"):
-            with open(f"/proc/{pid}/task/{tid}/children") as fh:
-                out += [int(x) for x in fh.read().split()]
-    except OSError:
-        pass
-    return out
 
 
 def name_of(pid: int) -> tuple[str, str]:
