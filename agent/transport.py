@@ -72,7 +72,10 @@ class ZenohTransport:
         # exactly the neighbours' s keys: no wildcard, so nothing else can reach the controller
         self._subs = [(robot_of_key(key), session.declare_subscriber(key, zenoh.handlers.RingChannel(RING_CAPACITY)))
                       for key in self.subscribed]
-        self._live = session.liveliness().declare_subscriber(alive_key(fleet, "*"), self._on_liveliness, history=True)
+        # one liveliness subscriber per neighbour, not alive/*: with a wildcard, N robots starting
+        # together cost the router and every robot N^2 token deliveries (most of a 64-robot start)
+        self._live = [session.liveliness().declare_subscriber(alive_key(fleet, j), self._on_liveliness, history=True)
+                      for j in sorted(neighbours)]
         self._epoch = session.declare_subscriber(
             epoch_key(fleet), lambda sample: self._hand_over(inbound.on_epoch, sample.payload.to_bytes()[:64]))
         # last: once others see this robot alive, everything it listens to is in place
@@ -117,7 +120,8 @@ class ZenohTransport:
         self.closed = True
         for _, sub in self._subs:
             sub.undeclare()
-        self._live.undeclare()
+        for live in self._live:
+            live.undeclare()
         self._epoch.undeclare()
         self._token.undeclare()
         for pub in (self._pub_s, self._pub_tel, self._pub_ev):

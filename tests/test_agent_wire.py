@@ -72,14 +72,15 @@ def test_agent_publishes_only_s_and_hears_only_its_neighbours_s(procs, tmp_path)
         pub_r2 = session.declare_publisher("pathsync/wire/r2/s")
         tel_r2 = session.declare_publisher("pathsync/wire/r2/telemetry")
         pub_r3 = session.declare_publisher("pathsync/wire/r3/s")
-        t0 = first["t"]
-        sent_valid = 0
+        t0, seen = first["t"], time.monotonic()
+        sent_valid, seq = 0, 0
         for k in range(50):
-            t = t0 + 0.5 + 0.02 * k
+            t = t0 + time.monotonic() - seen  # r1's time (time scale 1): a stamp it finds plausible
+            seq = max(seq + 1, round(t / 0.01))
             # a valid neighbour value, a non-neighbour's s, and telemetry claiming a wild state
-            pub_r2.put(SMessage("r2", 10_000 + k, 1.5 * t, t).encode())
+            pub_r2.put(SMessage("r2", seq, 1.5 * t, t).encode())
             sent_valid += 1
-            pub_r3.put(SMessage("r3", 10_000 + k, 1.5 * t, t).encode())
+            pub_r3.put(SMessage("r3", seq, 1.5 * t, t).encode())
             tel_r2.put(msgpack.packb({"id": "r2", "t": t, "s": 1e6, "gamma": 1e6, "v": 99.0}))
             time.sleep(0.02)
         time.sleep(1.0)
