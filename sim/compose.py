@@ -35,6 +35,7 @@ import argparse
 import ipaddress
 import os
 import re
+import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -73,6 +74,8 @@ class ComposeOptions:
     client_healthcheck_interval_s: float = 10.0  # the others' (each check is a process exec'd in the
     #                                              container: not free on a small machine)
     extra_agent_args: tuple[str, ...] = field(default_factory=tuple)
+    secure: bool = False  # credentials, access control and TLS (sim.composesecure)
+    secrets_dir: str | None = None  # with secure: the host folder of the secrets (relative to the working directory)
 
 
 def _problem(where: str, fieldname: str, message: str) -> InputError:
@@ -119,7 +122,10 @@ def compose_spec(sc: Scenario, opts: ComposeOptions = ComposeOptions(), out_dir:
         if robot in INFRA:
             raise _problem(sc.source or sc.name, "topology.robots", f"robot id {robot!r} is the name of the "
                            f"fleet's {robot} service; rename the robot")
-    router_ep = f"tcp/router:{opts.router_port}"
+    if opts.secure and not opts.secrets_dir:
+        raise _problem("pathsync compose", "", "--secure needs the folder of its secrets")
+    scheme = "tls" if opts.secure else "tcp"
+    router_ep = f"{scheme}/router:{opts.router_port}"
     k = f"${{{TIME_SCALE_VAR}:-{opts.time_scale:g}}}"
     port = str(opts.router_port)
 
@@ -134,7 +140,7 @@ def compose_spec(sc: Scenario, opts: ComposeOptions = ComposeOptions(), out_dir:
 
     scenario_mount = [{"source": "scenario", "target": SCENARIO_IN_CONTAINER}]
     after_router = {"router": {"condition": "service_healthy"}}
-    router = base(["pathsync", "router", "--listen", f"tcp/0.0.0.0:{opts.router_port}",
+    router = base(["pathsync", "router", "--listen", f"{scheme}/0.0.0.0:{opts.router_port}",
                    "--exit-on", f"pathsync/{sc.fleet}/done"], "listening")
     router["build"] = {"context": _rel(opts.build_context, out_dir), "network": "none",
                        "args": {"BASE_IMAGE": f"${{{BASE_IMAGE_VAR}:-{BASE_IMAGE}}}"}}
@@ -150,13 +156,15 @@ def compose_spec(sc: Scenario, opts: ComposeOptions = ComposeOptions(), out_dir:
                      "connected")
         agent.update(configs=scenario_mount, depends_on=after_router)
         services[robot] = agent
-    return {
-        "name": project_name(sc, opts),
-        "services": services,
-        "configs": {"scenario": {"content": scenario_text(sc)}},
-        "networks": {"fleet": {"driver": "bridge", "internal": True,
-                               "ipam": {"config": [{"subnet": opts.subnet}]}}},
-    }
+    spec = {"name": project_name(sc, opts), "services": services,
+            "configs": {"scenario": {"content": scenario_text(sc)}}}
+    if opts.secure:
+        from sim.composesecure import secure_services, top_level_secrets
+
+        secure_services(sc, services)
+        spec["secrets"] = top_level_secrets(sc, _rel(opts.secrets_dir or "", out_dir))
+    spec["networks"] = {"fleet": {"driver": "bridge", "internal": True, "ipam": {"config": [{"subnet": opts.subnet}]}}}
+    return spec
 
 
 def scenario_text(sc: Scenario) -> str:
@@ -258,7 +266,10 @@ def header(sc: Scenario, argv_text: str, opts: ComposeOptions) -> str:
             f"The run directory appears in {RUNS_VAR} (default {opts.runs_dir}/, relative to the repository) as "
             f"{run_name(sc, opts)}/.\n"
             f"{TIME_SCALE_VAR}=K runs at real time x K (default {opts.time_scale:g}); node faults: "
-            "pathsync compose-faults.")
+            "pathsync compose-faults."
+            + ("\nSecure: usrpwd per process, the router's access control (default deny) and TLS; each service "
+               "mounts only its own\nsecret files, from the folder named under `secrets:` (made 0700/0600 with "
+               "this file; no secret is in it).\nRegenerate to draw new credentials." if opts.secure else ""))
 
 
 def render(sc: Scenario, opts: ComposeOptions, out_dir: str, argv_text: str) -> str:
@@ -272,20 +283,43 @@ def _display_path(path: str) -> str:
 
 
 def cmd_compose(args: argparse.Namespace) -> int:
+    from sim.composesecure import check_secrets_dir, default_secrets_dir, write_secrets
     from sim.scenario import load_scenario
+    from sim.secure import SecureError
 
+    if args.secrets and not args.secure:
+        raise _problem("pathsync compose", "", "--secrets DIR goes with --secure")
+    if args.secure and not args.secrets and not args.output:
+        raise _problem("pathsync compose", "", "--secure needs -o FILE (its secrets go to secrets/FLEET/ beside it) "
+                       "or --secrets DIR")
     sc = load_scenario(args.scenario)
+    secrets_dir = None
+    if args.secure:
+        secrets_dir = args.secrets or default_secrets_dir(args.output, sc.fleet)
+        check_secrets_dir(secrets_dir)
     opts = ComposeOptions(time_scale=args.time_scale, subnet=args.subnet, runs_dir=args.runs_dir,
-                          build_context=args.build_context, project=args.project, run_name=args.run_name)
+                          build_context=args.build_context, project=args.project, run_name=args.run_name,
+                          secure=args.secure, secrets_dir=secrets_dir)
     argv_text = "pathsync compose " + _display_path(args.scenario)
+    if args.secure:
+        argv_text += " --secure" + (f" --secrets {_display_path(args.secrets)}" if args.secrets else "")
     for flag, value, default in (("--time-scale", f"{args.time_scale:g}", "1"), ("--subnet", args.subnet, SUBNET),
                                  ("--runs-dir", args.runs_dir, "runs"), ("--build-context", args.build_context, "docker"),
                                  ("--project", args.project, None), ("--run-name", args.run_name, None)):
         if value is not None and value != default:
             argv_text += f" {flag} {value}"
+    text = render(sc, opts, os.path.dirname(args.output) or "." if args.output else ".",
+                  argv_text + (f" -o {_display_path(args.output)}" if args.output else ""))
+    if secrets_dir is not None:
+        try:
+            write_secrets(sc, secrets_dir)
+        except SecureError as exc:
+            raise _problem("pathsync compose", "", str(exc)) from None
+        except OSError as exc:
+            raise _problem(secrets_dir, "--secrets", f"cannot write: {exc.strerror}") from None
+        print(f"wrote the secrets of {len(sc.robots) + 3} processes to {secrets_dir}/ (0700, files 0600)",
+              file=sys.stderr if not args.output else sys.stdout)
     if args.output:
-        argv_text += f" -o {_display_path(args.output)}"
-        text = render(sc, opts, os.path.dirname(args.output) or ".", argv_text)
         out = Path(args.output)
         try:
             out.parent.mkdir(parents=True, exist_ok=True)
@@ -294,9 +328,10 @@ def cmd_compose(args: argparse.Namespace) -> int:
             os.replace(tmp, out)
         except OSError as exc:
             raise _problem(args.output, "-o", f"cannot write: {exc.strerror}") from None
-        print(f"wrote {args.output}: {len(sc.robots)} robots, router, recorder; network {opts.subnet}")
+        print(f"wrote {args.output}: {len(sc.robots)} robots, router, recorder; network {opts.subnet}"
+              + ("; tls, usrpwd, access control" if args.secure else ""))
     else:
-        print(render(sc, opts, ".", argv_text), end="")
+        print(text, end="")
     return 0
 
 
@@ -318,6 +353,11 @@ def add_subcommands(sub: Any) -> None:
                    help="the folder with the Dockerfile and wheels/ (default docker)")
     c.add_argument("--project", help="compose project name (default pathsync-FLEET)")
     c.add_argument("--run-name", help="run directory name under the runs folder (default compose-NAME)")
+    c.add_argument("--secure", action="store_true",
+                   help="as pathsync up --secure: usrpwd per process, the router's access control, TLS; fresh "
+                        "secrets are written to --secrets DIR, mounted per service, never into the compose file")
+    c.add_argument("--secrets", metavar="DIR", help="with --secure: the folder for the secrets "
+                                                    "(default: secrets/FLEET/ beside -o FILE; must be git-ignored)")
     c.set_defaults(func=cmd_compose)
 
     from sim.composerun import add_subcommand as add_record_run

@@ -34,7 +34,7 @@ import msgpack
 
 from agent.messages import epoch_key, robot_of_key
 from agent.process import PARENT_ENV
-from agent.zconfig import zenoh_config
+from agent.zconfig import EXTRA_ENV, zenoh_config
 from sim import rundir
 from sim.scenario import Scenario, load_scenario
 
@@ -74,8 +74,10 @@ def read_host_faults(d: Path) -> list[tuple[float, str, str, str]]:
 
 
 class Conductor:
-    def __init__(self, sc: Scenario, d: Path, connect: list[str], time_scale: float, duration_s: float) -> None:
+    def __init__(self, sc: Scenario, d: Path, connect: list[str], time_scale: float, duration_s: float,
+                 recorder_extra: str | None = None) -> None:
         self.sc, self.d, self.connect, self.k, self.duration = sc, d, connect, time_scale, duration_s
+        self.recorder_extra = recorder_extra
         self.alive: set[str] = set()
         self.stop = asyncio.Event()
         self.interrupted = ""
@@ -120,6 +122,8 @@ class Conductor:
         logs.mkdir(exist_ok=True)
         log = logs / "recorder.log"
         env = dict(os.environ, **{PARENT_ENV: str(os.getpid())})
+        if self.recorder_extra:  # --secure: the child logs in as the recorder, this process as the monitor
+            env[EXTRA_ENV] = self.recorder_extra
         with open(log, "wb") as fh:
             recorder = await asyncio.create_subprocess_exec(
                 sys.executable, "-m", "sim.cli", "record", "--fleet", sc.fleet, "--out", str(d / "recording.mcap"),
@@ -205,6 +209,15 @@ def finalize(sc: Scenario, d: Path, launch: dict[str, Any], started_unix: float)
     return metrics
 
 
+def secure_summary(connect: list[str], recorder_extra: str | None) -> dict[str, Any] | None:
+    """What meta.json records of a secure compose fleet (no secret, no path)."""
+    if not os.environ.get(EXTRA_ENV):
+        return None
+    return {"auth": "usrpwd", "access_control": "default deny, one policy per process (at the router)",
+            "tls": all(ep.startswith("tls/") for ep in connect), "users": ["monitor", "recorder"]
+            if recorder_extra else ["monitor"], "credentials": "compose secrets, mounted read-only per service"}
+
+
 def give_to_owner(d: Path) -> None:
     """Files written as the container's root belong to whoever owns the folder they were written
     into (the host's runs folder)."""
@@ -220,7 +233,7 @@ def give_to_owner(d: Path) -> None:
 
 
 def run_record_run(scenario: str, out: str, connect: list[str], time_scale: float,
-                   duration_s: float | None = None) -> int:
+                   duration_s: float | None = None, recorder_extra: str | None = None) -> int:
     import zenoh
 
     started = time.time()
@@ -231,10 +244,11 @@ def run_record_run(scenario: str, out: str, connect: list[str], time_scale: floa
     for name in OUTPUTS:  # a run directory used before: nothing of the old run may pass for this one
         (d / name).unlink(missing_ok=True)
     rundir.write_scenario(d, sc)
-    conductor = Conductor(sc, d, connect, time_scale, sc.duration_s)
+    conductor = Conductor(sc, d, connect, time_scale, sc.duration_s, recorder_extra)
     error = ""
     try:
         launch = asyncio.run(conductor.run())
+        launch["secure"] = secure_summary(connect, recorder_extra)
     except RunError as exc:
         error = str(exc)
         launch = {"epoch_unix": conductor.epoch, "time_scale": time_scale, "interrupted": conductor.interrupted or None,
@@ -264,4 +278,7 @@ def add_subcommand(sub: Any) -> None:
     r.add_argument("--out", required=True, help="run directory to write")
     r.add_argument("--time-scale", type=_positive, default=1.0, metavar="K", help="the agents' time scale")
     r.add_argument("--duration", type=_positive, help="simulated seconds (default: the scenario's)")
-    r.set_defaults(func=lambda a: run_record_run(a.scenario, a.out, a.connect, a.time_scale, a.duration))
+    r.add_argument("--recorder-extra", metavar="FILE", help="the $PATHSYNC_ZENOH_EXTRA of the `pathsync record` "
+                   "child (--secure: its own credentials; this process's are in its own $PATHSYNC_ZENOH_EXTRA)")
+    r.set_defaults(func=lambda a: run_record_run(a.scenario, a.out, a.connect, a.time_scale, a.duration,
+                                                 a.recorder_extra))

@@ -81,8 +81,11 @@ def _rule(rid: str, flow: str, messages: list[str], keys: list[str]) -> dict[str
     return {"id": rid, "permission": "allow", "flows": [flow], "messages": messages, "key_exprs": keys}
 
 
-def access_control(sc: Scenario) -> dict[str, Any]:
-    """The router's `access_control` table for this scenario's fleet: default deny, one policy per process."""
+def access_control(sc: Scenario, monitor_puts: tuple[str, ...] = ()) -> dict[str, Any]:
+    """The router's `access_control` table for this scenario's fleet: default deny, one policy per process.
+
+    `monitor_puts`: keys the monitor may put besides the epoch and events (a compose fleet's
+    recorder, which plays the monitor, ends the run by a put on pathsync/<fleet>/done)."""
     f = sc.fleet
     rules: list[dict[str, Any]] = []
     subjects: list[dict[str, Any]] = []
@@ -117,7 +120,7 @@ def access_control(sc: Scenario) -> dict[str, Any]:
     ])
     telemetry = [telemetry_key(f, "*")]
     policy(MONITOR, [
-        _rule(f"{MONITOR}/send", "ingress", ["put"], [epoch_key(f), events_key(f)]),
+        _rule(f"{MONITOR}/send", "ingress", ["put"], [epoch_key(f), events_key(f), *monitor_puts]),
         _rule(f"{MONITOR}/send_to", "egress", ["declare_subscriber"], everything),
         _rule(f"{MONITOR}/declare", "ingress", ["declare_subscriber"], telemetry),
         _rule(f"{MONITOR}/declare_alive", "ingress", ["declare_liveliness_subscriber"],
@@ -160,7 +163,7 @@ class SecurePlan:
                 "users": sorted(self.users), "credentials": "private temporary directory, removed at the end"}
 
 
-def plan(sc: Scenario, *, secrets_dir: str, tls: bool = True) -> SecurePlan:
+def plan(sc: Scenario, *, secrets_dir: str, tls: bool = True, monitor_puts: tuple[str, ...] = ()) -> SecurePlan:
     """Credentials (fresh, from `secrets`), the ACL and the config entries of every process of this fleet.
 
     `secrets_dir` is where the processes will find the files, as they see it."""
@@ -169,7 +172,7 @@ def plan(sc: Scenario, *, secrets_dir: str, tls: bool = True) -> SecurePlan:
     d = secrets_dir
     router: dict[str, Any] = {
         "transport/auth/usrpwd/dictionary_file": os.path.join(d, DICTIONARY_FILE),
-        "access_control": access_control(sc),
+        "access_control": access_control(sc, monitor_puts),
     }
     clients: dict[str, dict[str, Any]] = {
         user: {"transport/auth/usrpwd/user": user, "transport/auth/usrpwd/password": passwords[user]} for user in users}
