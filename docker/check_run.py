@@ -24,7 +24,8 @@ after the kill, the survivors re-synchronised:
 and the run is whole: no INCOMPLETE marker, a complete recording, every robot recorded
 from t = 0.  A scenario without a crash (scenarios/paper.toml) is checked up to its end as
 "before the kill", and at its end: spread at most SPREAD_FINAL, speeds within
-SPEED_FINAL_MPS of lambda_i * va_hat.  Exit 0 if every check holds, 1 otherwise; the last line is JSON.
+SPEED_FINAL_MPS of lambda_i * va_hat.  With --secure, meta.json must say the fleet ran with
+usrpwd credentials over TLS (pathsync compose --secure).  Exit 0 if every check holds, 1 otherwise; the last line is JSON.
 """
 
 from __future__ import annotations
@@ -68,6 +69,8 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("run_dir")
     ap.add_argument("--scenario", required=True)
+    ap.add_argument("--secure", action="store_true", help="the fleet ran with pathsync compose --secure: "
+                    "meta.json must say so (usrpwd, the router's access control, TLS)")
     args = ap.parse_args(argv)
     d = Path(args.run_dir)
     sc = load_scenario(args.scenario)
@@ -88,6 +91,12 @@ def main(argv: list[str] | None = None) -> int:
     check("run directory complete", not (d / "INCOMPLETE").exists() and rec.get("truncated") is False,
           f"INCOMPLETE {'present' if (d / 'INCOMPLETE').exists() else 'absent'}, recording of "
           f"{rec.get('messages')} messages, truncated={rec.get('truncated')}")
+    if args.secure:
+        sec = meta.get("secure") or {}
+        check("the fleet ran secure", sec.get("auth") == "usrpwd" and sec.get("tls") is True
+              and meta.get("router_endpoint", "").startswith("tls/"),
+              f"auth {sec.get('auth')}, tls {sec.get('tls')}, router {meta.get('router_endpoint')}, "
+              f"recorder's users {sec.get('users')}")
     ts = Timeseries.read_csv(d / "timeseries.csv")
     cols = {r: i for i, r in enumerate(ts.robots)}
     check("every robot recorded from t = 0", set(cols) == set(sc.robot_ids) and ts.t.size > 0 and ts.t[0] == 0.0

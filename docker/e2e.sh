@@ -16,15 +16,20 @@
 #     in .cache/docker/ (git-ignored) and imported; the pathsync image on it, from wheels
 #     built on the host (docker/wheels.sh), with DOCKER_BUILDKIT=0 and no network.
 # Then it runs the committed docker/compose.yaml (scenarios/paper.toml) as a user would, with
-# `docker compose up` in the foreground, and checks the paper's convergence; and it brings up
+# `docker compose up` in the foreground, and checks the paper's convergence; then the same
+# fleet generated with `pathsync compose --secure` (usrpwd per process, the router's access
+# control, TLS for the service name router), its secrets made into a temporary folder and
+# mounted per service: it checks that a robot's container sees only its own credentials and
+# the CA, that the router refuses a wrong password, another robot's name and plain TCP, and
+# that the secure fleet converges as the paper says; and it brings up
 # the fleet of scenarios/faults/crash.toml (the paper's four robots, with
 # failure detection; r2 crashes at t = 20 s) at time scale K (PATHSYNC_E2E_TIME_SCALE,
 # default 5), kills r2's container from the host when its time comes (pathsync
 # compose-faults: docker kill), waits for the recorder to write the run directory and checks
 # it (docker/check_run.py): the run before the kill matched the paper's convergence and the
 # survivors re-synchronised.  It also checks that `docker compose config` accepts
-# docker/compose.yaml.  The checked run directories are copied to runs/docker-e2e-paper/ and
-# runs/docker-e2e/.
+# docker/compose.yaml.  The checked run directories are copied to runs/docker-e2e-paper/,
+# runs/docker-e2e-secure/ (its secrets are not in it) and runs/docker-e2e/.
 #
 # Everything it made is torn down on every exit, failure included (trap): the containers, the
 # network, the images, the daemon it started and its temporary folders.  A run killed before
@@ -73,6 +78,8 @@ export DOCKER_BUILDKIT=0 COMPOSE_BAKE=false
 export PATHSYNC_BASE_IMAGE=pathsync-base:local PATHSYNC_TIME_SCALE=$k
 project=pathsync-e2e
 compose_file=$tmp/compose.yaml
+secure_file=$tmp/compose.secure.yaml
+secrets_dir=$tmp/secrets
 run_name=compose-faults-crash
 run_dir=$tmp/runs/$run_name
 dockerd_pid=""
@@ -88,6 +95,10 @@ cleanup() {
             docker compose -f "$compose_file" down --volumes --remove-orphans --rmi all -t 5 > /dev/null 2>&1
         fi
         docker compose -f docker/compose.yaml -p "$project-paper" down --volumes --remove-orphans -t 5 > /dev/null 2>&1
+        if [ -f "$secure_file" ]; then
+            [ "$rc" -ne 0 ] && { log "secure fleet logs (tail):"; docker compose -f "$secure_file" logs --no-color 2>&1 | tail -n 40 >&2; }
+            docker compose -f "$secure_file" down --volumes --remove-orphans -t 5 > /dev/null 2>&1
+        fi
         docker ps -aq | xargs -r docker rm -f > /dev/null 2>&1
         docker network prune -f > /dev/null 2>&1
         docker images -q | xargs -r docker rmi -f > /dev/null 2>&1
@@ -171,9 +182,12 @@ log "base image $PATHSYNC_BASE_IMAGE imported from $base_tar"
 PYTHON=$py bash docker/wheels.sh 2>&1 | grep -v '^WARNING: Location' >&2
 "$py" -m sim.cli compose "$scenario" -o "$compose_file" --runs-dir "$tmp/runs" --project "$project" \
     --run-name "$run_name" --time-scale "$k" >&2
+"$py" -m sim.cli compose scenarios/paper.toml --secure --secrets "$secrets_dir" -o "$secure_file" \
+    --runs-dir "$tmp/runs" --project "$project-secure" --run-name compose-paper-secure --time-scale "$k" >&2
 docker compose -f docker/compose.yaml config -q
 docker compose -f "$compose_file" config -q
-log "docker compose config accepts docker/compose.yaml and the fleet's $compose_file"
+docker compose -f "$secure_file" config -q
+log "docker compose config accepts docker/compose.yaml, the fleet's $compose_file and the secure $secure_file"
 docker compose -f "$compose_file" build -q router >&2
 log "image pathsync:local built ($(docker image inspect -f '{{.Size}}' pathsync:local | awk '{printf "%.0f MB", $1/1e6}'))"
 
@@ -188,6 +202,20 @@ PATHSYNC_RUNS=$tmp/runs timeout 300 docker compose -f docker/compose.yaml -p "$p
     --no-build --no-color > "$tmp/paper.log" 2>&1 || { tail -n 30 "$tmp/paper.log" >&2; exit 1; }
 grep -E 'record-run: (every robot|wrote)' "$tmp/paper.log" >&2
 docker compose -f docker/compose.yaml -p "$project-paper" down -t 5 > /dev/null 2>&1
+# 1b. the same fleet with --secure: up in the background, probed from r1's container, then to its end
+log "fleet up: $secure_file (scenarios/paper.toml, --secure) at time scale $k"
+docker compose -f "$secure_file" up -d --pull never --no-build 2>&1 | grep -E 'Started|Healthy|Error' | sort | uniq -c >&2
+probe=$(docker compose -f "$secure_file" exec -T r1 python - < docker/probe_secure.py)
+echo "e2e: probe from r1's container: $probe" >&2
+secure_recorder=$(docker compose -f "$secure_file" ps -a -q recorder)
+secure_rc=$(timeout 180 docker wait "$secure_recorder")
+docker compose -f "$secure_file" logs --no-color recorder 2>&1 | grep -E 'record-run: (every robot|wrote)' >&2 || true
+docker compose -f "$secure_file" ps -a --format '{{.Service}}: {{.State}} {{.Status}}' >&2
+[ "$secure_rc" = 0 ] || { log "the secure fleet's recorder exited with $secure_rc"; exit 1; }
+timeout 30 docker wait "$(docker compose -f "$secure_file" ps -a -q router)" > /dev/null
+mkdir -p "$tmp/secure-logs"
+docker compose -f "$secure_file" logs --no-color > "$tmp/secure-logs/compose.log" 2>&1
+docker compose -f "$secure_file" down -t 5 > /dev/null 2>&1
 # 2. the crash scenario's fleet, r2 killed from the host at t = 20 s
 log "fleet up: $scenario at time scale $k"
 since=$(date +%s.%N)
@@ -204,12 +232,28 @@ timeout 30 docker wait "$router" > /dev/null
 log "fleet done: the recorder wrote $run_dir and the router exited"
 
 # -- the checks -----------------------------------------------------------------------------
-rm -rf runs/docker-e2e runs/docker-e2e-paper
+rm -rf runs/docker-e2e runs/docker-e2e-paper runs/docker-e2e-secure
 mkdir -p runs
 cp -r "$tmp/runs/compose-paper" runs/docker-e2e-paper
 cp "$tmp/paper.log" runs/docker-e2e-paper/logs/compose.log
+cp -r "$tmp/runs/compose-paper-secure" runs/docker-e2e-secure
+cp "$tmp/secure-logs/compose.log" runs/docker-e2e-secure/logs/compose.log
+echo "$probe" > runs/docker-e2e-secure/probe.json
 cp -r "$run_dir" runs/docker-e2e
 docker compose -f "$compose_file" logs --no-color > runs/docker-e2e/logs/compose.log 2>&1
 "$py" docker/check_run.py runs/docker-e2e-paper --scenario scenarios/paper.toml
+"$py" -c '
+import json, sys
+p = json.loads(sys.argv[1])
+refusals = ("wrong_password", "other_user_own_password", "no_credentials", "plain_tcp")
+ok = p["secrets_seen"] == ["ca.pem", "robot-r1.json"] and all(p[k] == "refused" for k in refusals)
+print(("ok  " if ok else "FAIL") + " r1 container sees only " + ", ".join(p["secrets_seen"]) + "; the router: "
+      + ", ".join(k.replace("_", " ") + " " + p[k] for k in refusals))
+sys.exit(0 if ok else 1)' "$probe"
+if grep -rlF -f <(cut -d: -f2 "$secrets_dir/users.txt") runs/docker-e2e-secure "$secure_file" > /dev/null; then
+    log "FAIL: a password of the secure fleet is in its run directory or compose file"; exit 1
+fi
+log "no password of the secure fleet in runs/docker-e2e-secure or $secure_file"
+"$py" docker/check_run.py runs/docker-e2e-secure --scenario scenarios/paper.toml --secure
 "$py" docker/check_run.py runs/docker-e2e --scenario "$scenario"
 log "passed in $(( $(date +%s) - t_start )) s"
