@@ -14,6 +14,11 @@ A compose fleet has no launcher, so its recorder service does the launcher's oth
    metrics.json, meta.json; then it puts on pathsync/<fleet>/done, on which the router
    exits, so that `docker compose up` returns by itself.
 
+With `pathsync compose --secure` (sim.composesecure) this one container plays two processes of
+`pathsync up --secure`: its own sessions log in as the monitor ($PATHSYNC_ZENOH_EXTRA), the
+`pathsync record` child as the recorder (--recorder-extra names its file, which becomes the
+child's $PATHSYNC_ZENOH_EXTRA); the router's ACL lets the monitor put the done key.
+
 The clocks of all containers are the host's, so one epoch in Unix seconds serves them all.
 The files are given to the owner of the folder they are written into (the bind-mounted runs
 folder of the host), not left to the container's root.
