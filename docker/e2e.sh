@@ -246,9 +246,10 @@ docker compose -f "$compose_file" logs --no-color > runs/docker-e2e/logs/compose
 import json, sys
 p = json.loads(sys.argv[1])
 refusals = ("wrong_password", "other_user_own_password", "no_credentials", "plain_tcp")
-ok = p["secrets_seen"] == ["ca.pem", "robot-r1.json"] and all(p[k] == "refused" for k in refusals)
+ok = p["secrets_seen"] == ["ca.pem", "robot-r1.json"] and p["own_credentials"] == "accepted" and all(
+    p[k] == "refused" for k in refusals)
 print(("ok  " if ok else "FAIL") + " r1 container sees only " + ", ".join(p["secrets_seen"]) + "; the router: "
-      + ", ".join(k.replace("_", " ") + " " + p[k] for k in refusals))
+      + ", ".join(k.replace("_", " ") + " " + p[k] for k in ("own_credentials", *refusals)))
 sys.exit(0 if ok else 1)' "$probe"
 if grep -rlF -f <(cut -d: -f2 "$secrets_dir/users.txt") runs/docker-e2e-secure "$secure_file" > /dev/null; then
     log "FAIL: a password of the secure fleet is in its run directory or compose file"; exit 1
