@@ -40,7 +40,7 @@ from test_secure import refused
 
 REPO = Path(__file__).resolve().parents[1]
 PAPER = REPO / "scenarios" / "paper.toml"
-K = "10"
+K = "5"  # real time x 5: at x 10 the fleet missed a third of its deadlines on this shared 2-core machine
 SECRET_FILES = sorted(["users.txt", "router.json", "recorder.json", "monitor.json", "ca.pem", "router.pem",
                        "router.key", *(f"robot-r{i}.json" for i in range(1, 5))])
 
