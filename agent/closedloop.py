@@ -2,9 +2,11 @@
 
 The robot state is the 6-row array [X, Y, psiB, v, r, s] (one column per robot):
 inertial pose, forward speed, yaw rate and the path parameter of its virtual
-target.  `evaluate` is the one place where the laws are composed; the fleet
-simulator calls it on all robots with neighbour sums from the sparse Laplacian,
-and the robot process calls it on one robot with the latest values received.
+target.  `closed_loop` is the one place where the laws are composed, elementwise:
+`evaluate` calls it on all robots at once (numpy arrays, with neighbour sums from
+the sparse Laplacian) for the fleet simulator, and on one robot (floats, with the
+latest values received) for the robot process; the compiled fleet kernel
+(sim/kernel.py) calls the same function on each robot's floats.
 """
 
 from __future__ import annotations
@@ -14,11 +16,12 @@ from typing import NamedTuple
 import numpy as np
 
 from agent import xp
+from agent.jit import law
 
 from agent.coordination import coordination_state, desired_speed, desired_speed_rate, disagreement
 from agent.frenet import frenet_errors
 from agent.pathfollowing import Gains, path_following, target_speed
-from agent.paths import PathOf, PathSet
+from agent.paths import Frame, PathOf, PathSet
 from agent.speed import speed_force
 
 X, Y, PSI, V, R, S = range(6)
@@ -50,16 +53,33 @@ class Evaluation(NamedTuple):
     V2: np.ndarray
 
 
-def evaluate(state: np.ndarray, paths: PathSet | PathOf, gains: Gains, coord: Coordination,
-             degree: np.ndarray, neighbour_sum: np.ndarray) -> Evaluation:
-    """The closed-loop vector field at `state`.
+class Laws(NamedTuple):
+    """The closed loop at one state, elementwise: the state's rates (dX .. ds) and what the laws computed."""
 
-    `neighbour_sum[i]` is sum_j a_ij gamma_j over robot i's neighbours and `degree[i]`
-    their count: the only information robot i has about the others.
-    """
-    # one robot: plain floats, several times faster than numpy scalars
-    Xq, Yq, psiB, v, r, s = state.tolist() if state.ndim == 1 else state
-    f = paths.frame(s)
+    dX: np.ndarray
+    dY: np.ndarray
+    dpsi: np.ndarray
+    dv: np.ndarray
+    dr: np.ndarray
+    ds: np.ndarray
+    x1: np.ndarray
+    y1: np.ndarray
+    psi1: np.ndarray
+    gamma: np.ndarray
+    u: np.ndarray
+    vd: np.ndarray
+    F: np.ndarray
+    N: np.ndarray
+    sdot: np.ndarray
+    V2: np.ndarray
+
+
+@law
+def closed_loop(Xq, Yq, psiB, v, r, s, f: Frame, gains: Gains, coord: Coordination, degree, neighbour_sum) -> Laws:
+    """The laws (6), (9), (12), (13) and the dynamics (2) at state (Xq, Yq, psiB, v, r, s), target frame f = p(s).
+
+    `neighbour_sum` is sum_j a_ij gamma_j over robot i's neighbours and `degree` their count:
+    the only information robot i has about the others."""
     x1, y1, psi1 = frenet_errors(Xq, Yq, psiB, f)
     gamma = coordination_state(s, coord.lam, coord.phi)
     u = disagreement(gamma, degree, neighbour_sum)
@@ -68,5 +88,19 @@ def evaluate(state: np.ndarray, paths: PathSet | PathOf, gains: Gains, coord: Co
     vd_dot = desired_speed_rate(u, sdot_law / coord.lam, degree, coord.lam, coord.va_hat, coord.vb_hat)
     F = speed_force(v, vd, vd_dot, gains.k4)  # (12)
     pf = path_following(x1, y1, psi1, v, r, F, f.cc, f.gc, f.hc, gains)  # (6), (9)
-    deriv = xp.stack([v * xp.cos(psiB), v * xp.sin(psiB), r, F, pf.N, pf.sdot])  # (2)
-    return Evaluation(deriv, x1, y1, psi1, gamma, u, vd, F, pf.N, pf.sdot, pf.V2)
+    return Laws(v * xp.cos(psiB), v * xp.sin(psiB), r, F, pf.N, pf.sdot,  # (2)
+                x1, y1, psi1, gamma, u, vd, F, pf.N, pf.sdot, pf.V2)
+
+
+def evaluate(state: np.ndarray, paths: PathSet | PathOf, gains: Gains, coord: Coordination,
+             degree: np.ndarray, neighbour_sum: np.ndarray) -> Evaluation:
+    """The closed-loop vector field at `state` (6 rows; one column per robot, or a 1-D state for one robot).
+
+    `neighbour_sum[i]` is sum_j a_ij gamma_j over robot i's neighbours and `degree[i]`
+    their count: the only information robot i has about the others.
+    """
+    # one robot: plain floats, several times faster than numpy scalars
+    Xq, Yq, psiB, v, r, s = state.tolist() if state.ndim == 1 else state
+    q = closed_loop(Xq, Yq, psiB, v, r, s, paths.frame(s), gains, coord, degree, neighbour_sum)
+    deriv = xp.stack([q.dX, q.dY, q.dpsi, q.dv, q.dr, q.ds])  # (2)
+    return Evaluation(deriv, q.x1, q.y1, q.psi1, q.gamma, q.u, q.vd, q.F, q.N, q.sdot, q.V2)

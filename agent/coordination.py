@@ -14,23 +14,28 @@ from __future__ import annotations
 import numpy as np
 
 from agent import xp
+from agent.jit import law
 
 
+@law
 def coordination_state(s, lam, phi) -> np.ndarray:
     """gamma_i = s_i / lambda_i - phi_i."""
     return s / lam - phi
 
 
+@law
 def disagreement(gamma_i, degree, neighbour_sum) -> np.ndarray:
     """L_i Gamma = deg_i gamma_i - sum_{j in N_i} gamma_j (the Laplacian row of robot i)."""
     return degree * gamma_i - neighbour_sum
 
 
+@law
 def desired_speed(u, lam, va_hat, vb_hat) -> np.ndarray:
     """vd_i = lambda_i (va_hat - vb_hat tanh(u_i)), u_i = L_i Gamma: eq. (13)."""
     return lam * (va_hat - vb_hat * xp.tanh(u))  # (13)
 
 
+@law
 def desired_speed_rate(u, gamma_dot_i, degree, lam, va_hat, vb_hat) -> np.ndarray:
     """vd-dot of (13) from local information only (EQUATIONS.md, ambiguity 4).
 

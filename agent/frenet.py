@@ -5,16 +5,19 @@ from __future__ import annotations
 import numpy as np
 
 from agent import xp
+from agent.jit import law
 
 from agent.paths import Frame
 
 
+@law
 def wrap_angle(a: np.ndarray) -> np.ndarray:
     """Wrap to (-pi, pi]."""
     w = xp.pi - (xp.pi - a) % (2.0 * xp.pi)
     return xp.where(w <= -xp.pi, w + 2.0 * xp.pi, w)  # (pi - a) mod 2 pi may round up to 2 pi
 
 
+@law
 def frenet_errors(X: np.ndarray, Y: np.ndarray, psiB: np.ndarray, f: Frame) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """[x1, y1] = R(psiF)^T (Q - p(s)),  psi1 = wrap(psiB - psiF); y1 is to the left of the tangent."""
     dx = X - f.px
@@ -27,6 +30,7 @@ def frenet_errors(X: np.ndarray, Y: np.ndarray, psiB: np.ndarray, f: Frame) -> t
     return x1, y1, psi1
 
 
+@law
 def pose_from_frenet(x1: np.ndarray, y1: np.ndarray, psi1: np.ndarray, f: Frame) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The inverse of `frenet_errors`: the inertial pose at Frenet errors (x1, y1, psi1) from P."""
     c = xp.cos(f.psiF)
@@ -36,6 +40,7 @@ def pose_from_frenet(x1: np.ndarray, y1: np.ndarray, psi1: np.ndarray, f: Frame)
     return X, Y, f.psiF + psi1
 
 
+@law
 def frenet_rates(x1, y1, psi1, v, r, sdot, cc):
     """Eq. (1): the time derivatives of (x1, y1, psi1) for speed v, yaw rate r and target speed sdot."""
     x1dot = -sdot * (1.0 - cc * y1) + v * xp.cos(psi1)  # (1)

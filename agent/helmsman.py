@@ -11,8 +11,10 @@ from __future__ import annotations
 import numpy as np
 
 from agent import xp
+from agent.jit import law
 
 
+@law
 def lookahead(cc, gc, hc, sdot, sddot, k0, eps):
     """Delta of eq. (4) and its first two time derivatives along the motion of the target."""
     sign = xp.sign(cc)
@@ -22,6 +24,7 @@ def lookahead(cc, gc, hc, sdot, sddot, k0, eps):
     return Delta, Delta_dot, Delta_ddot
 
 
+@law
 def los_angle(y1, y1dot, y1ddot, Delta, Delta_dot, Delta_ddot):
     """delta = arctan(-y1 / Delta) of eq. (3), with its exact first and second time derivatives."""
     delta = xp.arctan2(-y1, Delta)  # (3); Delta > 0

@@ -14,6 +14,7 @@ from typing import NamedTuple
 import numpy as np
 
 from agent import xp
+from agent.jit import law
 
 from agent.frenet import frenet_rates
 from agent.helmsman import lookahead, los_angle
@@ -40,11 +41,13 @@ class PathFollowing(NamedTuple):
     V2: np.ndarray
 
 
+@law
 def target_speed(x1, psi1, v, k1):
     """s-dot of the kinematic law (6): the virtual target's speed along the path."""
     return k1 * x1 + v * xp.cos(psi1)  # (6)
 
 
+@law
 def _sinc(h):
     """sin(h)/h and its derivative, with no 0/0 at h = 0."""
     small = abs(h) < 1e-4
@@ -55,6 +58,7 @@ def _sinc(h):
     return sinc, dsinc
 
 
+@law
 def path_following(x1, y1, psi1, v, r, F, cc, gc, hc, g: Gains) -> PathFollowing:
     """The kinematic law (6) and the torque N of (9), for speed rate v-dot = F."""
     sdot = target_speed(x1, psi1, v, g.k1)  # (6)

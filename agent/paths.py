@@ -20,6 +20,7 @@ from typing import NamedTuple, Sequence
 import numpy as np
 
 from agent import xp
+from agent.jit import law
 
 
 class Frame(NamedTuple):
@@ -31,6 +32,56 @@ class Frame(NamedTuple):
     cc: np.ndarray
     gc: np.ndarray
     hc: np.ndarray
+
+
+class CircleParams(NamedTuple):
+    """A fleet's circles as arrays (one entry per robot), or one circle as floats."""
+
+    cx: np.ndarray
+    cy: np.ndarray
+    radius: np.ndarray
+    direction: np.ndarray
+    start_angle: np.ndarray
+
+
+class LineParams(NamedTuple):
+    x0: np.ndarray
+    y0: np.ndarray
+    heading: np.ndarray
+
+
+class SineCurvatureParams(NamedTuple):
+    """`table[row]` is the robot's tabulated period (`_integrate_period`)."""
+
+    x0: np.ndarray
+    y0: np.ndarray
+    heading: np.ndarray
+    c0: np.ndarray
+    amplitude: np.ndarray
+    period: np.ndarray
+    table: np.ndarray
+    row: np.ndarray
+
+
+@law
+def circle_frame(p: CircleParams, s: np.ndarray) -> Frame:
+    d = p.direction
+    theta = p.start_angle + d * s / p.radius
+    px = p.cx + p.radius * xp.cos(theta)
+    py = p.cy + p.radius * xp.sin(theta)
+    psiF = theta + d * (0.5 * math.pi)
+    zero = 0.0 * s
+    cc = d / p.radius + zero
+    return Frame(px, py, psiF, cc, zero, zero)
+
+
+@law
+def line_frame(p: LineParams, s: np.ndarray) -> Frame:
+    h = p.heading
+    px = p.x0 + s * xp.cos(h)
+    py = p.y0 + s * xp.sin(h)
+    zero = 0.0 * s
+    return Frame(px, py, h + zero, zero, zero, zero)
 
 
 @dataclass(frozen=True)
@@ -47,17 +98,8 @@ class Circle:
     start_angle: float = 0.0
 
     kind = "circle"
-
-    @staticmethod
-    def frame_many(p: dict[str, np.ndarray], s: np.ndarray) -> Frame:
-        d = p["direction"]
-        theta = p["start_angle"] + d * s / p["radius"]
-        px = p["cx"] + p["radius"] * xp.cos(theta)
-        py = p["cy"] + p["radius"] * xp.sin(theta)
-        psiF = theta + d * (0.5 * math.pi)
-        zero = 0.0 * s
-        cc = d / p["radius"] + zero
-        return Frame(px, py, psiF, cc, zero, zero)
+    Params = CircleParams
+    frame_many = staticmethod(circle_frame)
 
 
 @dataclass(frozen=True)
@@ -69,17 +111,54 @@ class Line:
     heading: float
 
     kind = "line"
-
-    @staticmethod
-    def frame_many(p: dict[str, np.ndarray], s: np.ndarray) -> Frame:
-        h = p["heading"]
-        px = p["x0"] + s * xp.cos(h)
-        py = p["y0"] + s * xp.sin(h)
-        zero = 0.0 * s
-        return Frame(px, py, h + zero, zero, zero, zero)
+    Params = LineParams
+    frame_many = staticmethod(line_frame)
 
 
 _TABLE_NODES = 2048  # per period; cubic Hermite error ~ (period/2048)^4 / 384
+
+
+@law
+def sine_turn(u: np.ndarray, c0: np.ndarray, a: np.ndarray, period: np.ndarray) -> np.ndarray:
+    """psiF(u) - heading, the turning of the tangent after arc length u."""
+    w = 2.0 * math.pi / period
+    return c0 * u + (a / w) * (1.0 - xp.cos(w * u))
+
+
+@law
+def sine_curvature_frame(p: SineCurvatureParams, s: np.ndarray) -> Frame:
+    c0, a, P = p.c0, p.amplitude, p.period
+    w = 2.0 * math.pi / P
+    k = xp.floor(s / P)
+    u = s - k * P
+    # Hermite interpolation of z(u) = int_0^u exp(i psiF) inside one period.
+    h = P / _TABLE_NODES
+    n = xp.index(u / h, _TABLE_NODES - 1)
+    t = u / h - n
+    rows = p.row
+    table = p.table
+    z0 = table[rows, n]
+    z1 = table[rows, n + 1]
+    m0 = xp.cexp(1j * sine_turn(n * h, c0, a, P)) * h
+    m1 = xp.cexp(1j * sine_turn((n + 1) * h, c0, a, P)) * h
+    t2, t3 = t * t, t * t * t
+    zu = (2 * t3 - 3 * t2 + 1) * z0 + (t3 - 2 * t2 + t) * m0 + (-2 * t3 + 3 * t2) * z1 + (t3 - t2) * m1
+    # Periods already run: z(kP + u) = Z_P * sum_{j<k} e^{ij Theta} + e^{ik Theta} z(u).
+    theta = c0 * P
+    zP = table[rows, _TABLE_NODES]
+    rot_k = xp.cexp(1j * k * theta)
+    denom = 1.0 - xp.cexp(1j * theta)
+    closed = abs(denom) < 1e-12
+    series = xp.where(closed, k + 0j, (1.0 - rot_k) / xp.where(closed, 1.0, denom))
+    z = zP * series + rot_k * zu
+    z = xp.cexp(1j * p.heading) * z
+    cos_ws = xp.cos(w * s)
+    sin_ws = xp.sin(w * s)
+    psiF = p.heading + c0 * s + (a / w) * (1.0 - cos_ws)
+    cc = c0 + a * sin_ws
+    gc = a * w * cos_ws
+    hc = -a * w * w * sin_ws
+    return Frame(p.x0 + z.real, p.y0 + z.imag, psiF, cc, gc, hc)
 
 
 @dataclass(frozen=True)
@@ -110,47 +189,9 @@ class SineCurvature:
     def __post_init__(self) -> None:
         object.__setattr__(self, "table", _integrate_period(self.c0, self.amplitude, self.period))
 
-    @staticmethod
-    def tangent_angle(u: np.ndarray, c0: np.ndarray, a: np.ndarray, period: np.ndarray) -> np.ndarray:
-        """psiF(u) - heading, the turning of the tangent after arc length u."""
-        w = 2.0 * math.pi / period
-        return c0 * u + (a / w) * (1.0 - xp.cos(w * u))
-
-    @staticmethod
-    def frame_many(p: dict[str, np.ndarray], s: np.ndarray) -> Frame:
-        c0, a, P = p["c0"], p["amplitude"], p["period"]
-        w = 2.0 * math.pi / P
-        k = xp.floor(s / P)
-        u = s - k * P
-        # Hermite interpolation of z(u) = int_0^u exp(i psiF) inside one period.
-        h = P / _TABLE_NODES
-        n = xp.index(u / h, _TABLE_NODES - 1)
-        t = u / h - n
-        rows = p["row"]
-        table = p["table"]
-        z0 = table[rows, n]
-        z1 = table[rows, n + 1]
-        turn = SineCurvature.tangent_angle
-        m0 = xp.cexp(1j * turn(n * h, c0, a, P)) * h
-        m1 = xp.cexp(1j * turn((n + 1) * h, c0, a, P)) * h
-        t2, t3 = t * t, t * t * t
-        zu = (2 * t3 - 3 * t2 + 1) * z0 + (t3 - 2 * t2 + t) * m0 + (-2 * t3 + 3 * t2) * z1 + (t3 - t2) * m1
-        # Periods already run: z(kP + u) = Z_P * sum_{j<k} e^{ij Theta} + e^{ik Theta} z(u).
-        theta = c0 * P
-        zP = table[rows, _TABLE_NODES]
-        rot_k = xp.cexp(1j * k * theta)
-        denom = 1.0 - xp.cexp(1j * theta)
-        closed = abs(denom) < 1e-12
-        series = xp.where(closed, k + 0j, (1.0 - rot_k) / xp.where(closed, 1.0, denom))
-        z = zP * series + rot_k * zu
-        z = xp.cexp(1j * p["heading"]) * z
-        cos_ws = xp.cos(w * s)
-        sin_ws = xp.sin(w * s)
-        psiF = p["heading"] + c0 * s + (a / w) * (1.0 - cos_ws)
-        cc = c0 + a * sin_ws
-        gc = a * w * cos_ws
-        hc = -a * w * w * sin_ws
-        return Frame(p["x0"] + z.real, p["y0"] + z.imag, psiF, cc, gc, hc)
+    tangent_angle = staticmethod(sine_turn)
+    Params = SineCurvatureParams
+    frame_many = staticmethod(sine_curvature_frame)
 
 
 def _integrate_period(c0: float, a: float, period: float) -> np.ndarray:
@@ -159,7 +200,7 @@ def _integrate_period(c0: float, a: float, period: float) -> np.ndarray:
     xg, wg = np.polynomial.legendre.leggauss(12)
     left = np.arange(_TABLE_NODES) * h
     u = left[:, None] + 0.5 * h * (xg[None, :] + 1.0)
-    turn = SineCurvature.tangent_angle(u, np.float64(c0), np.float64(a), np.float64(period))
+    turn = sine_turn(u, np.float64(c0), np.float64(a), np.float64(period))
     pieces = (0.5 * h * np.exp(1j * turn) * wg[None, :]).sum(axis=1)
     return np.concatenate([[0.0 + 0j], np.cumsum(pieces)])
 
@@ -168,13 +209,17 @@ Path = Circle | Line | SineCurvature
 _KINDS = (Circle, Line, SineCurvature)
 
 
-def scalar_params(path: Path) -> dict[str, object]:
+def _param_fields(cls: type) -> list[str]:
+    return [name for name in cls.Params._fields if name not in ("table", "row")]
+
+
+def scalar_params(path: Path) -> CircleParams | LineParams | SineCurvatureParams:
     """The parameters of one path as floats, for `frame_many` on a float s (one robot)."""
-    p: dict[str, object] = {name: float(getattr(path, name)) for name in path.__dataclass_fields__ if name != "table"}
-    if isinstance(path, SineCurvature):
-        p["table"] = path.table[None, :]
-        p["row"] = 0
-    return p
+    cls = type(path)
+    values: list[object] = [float(getattr(path, name)) for name in _param_fields(cls)]
+    if cls is SineCurvature:
+        values += [path.table[None, :], 0]
+    return cls.Params(*values)
 
 
 class PathOf:
@@ -190,33 +235,31 @@ class PathOf:
 
 
 class PathSet:
-    """The paths of a fleet, evaluated together: `frame(s)[i]` is robot i's path at s[i]."""
+    """The paths of a fleet, evaluated together: `frame(s)[i]` is robot i's path at s[i].
+
+    `groups` holds, per kind of path present, (class, robot indices or None for all, parameter arrays)."""
 
     def __init__(self, paths: Sequence[Path]) -> None:
         self.paths = tuple(paths)
         self.n = len(self.paths)
-        self._groups: list[tuple[type, np.ndarray | None, dict[str, np.ndarray]]] = []
+        self.groups: list[tuple[type, np.ndarray | None, CircleParams | LineParams | SineCurvatureParams]] = []
         for cls in _KINDS:
             idx = np.array([i for i, p in enumerate(self.paths) if type(p) is cls], dtype=np.int64)
             if idx.size == 0:
                 continue
             members = [self.paths[i] for i in idx]
-            params: dict[str, np.ndarray] = {}
-            for name in cls.__dataclass_fields__:
-                if name == "table":
-                    continue
-                params[name] = np.array([getattr(m, name) for m in members], dtype=np.float64)
+            values: list[np.ndarray] = [np.array([getattr(m, name) for m in members], dtype=np.float64)
+                                        for name in _param_fields(cls)]
             if cls is SineCurvature:
-                params["table"] = np.stack([m.table for m in members])
-                params["row"] = np.arange(idx.size)
-            self._groups.append((cls, None if idx.size == self.n else idx, params))
+                values += [np.stack([m.table for m in members]), np.arange(idx.size)]
+            self.groups.append((cls, None if idx.size == self.n else idx, cls.Params(*values)))
 
     def frame(self, s: np.ndarray) -> Frame:
-        if len(self._groups) == 1 and self._groups[0][1] is None:
-            cls, _, params = self._groups[0]
+        if len(self.groups) == 1 and self.groups[0][1] is None:
+            cls, _, params = self.groups[0]
             return cls.frame_many(params, s)
         out = [np.empty(self.n) for _ in Frame._fields]
-        for cls, idx, params in self._groups:
+        for cls, idx, params in self.groups:
             part = cls.frame_many(params, s[idx])
             for arr, vals in zip(out, part):
                 arr[idx] = vals

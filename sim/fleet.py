@@ -7,10 +7,17 @@ are those of `agent.closedloop.evaluate`, the same function the robot process
 calls.  With an ideal network, every robot sees its neighbours' current s at
 every RK4 stage: the coupled closed loop is integrated exactly as the paper
 writes it.
+
+With numba installed, large fleets run in the compiled kernel of sim/kernel.py
+instead: the same law functions, compiled from the same source, called robot by
+robot (on both cores) with no numpy temporaries.  It agrees with the numpy path
+to round-off (tests/test_kernel.py); which path ran is in the run's meta.json.
+`PATHSYNC_JIT=0` forces the numpy path, `PATHSYNC_JIT=1` the kernel.
 """
 
 from __future__ import annotations
 
+import os
 from dataclasses import dataclass
 from typing import Callable
 
@@ -31,6 +38,24 @@ class SimResult:
     final_state: np.ndarray
     vd_out_of_range: int
     steps: int
+    engine: str = "numpy"  # or "numba": which implementation integrated the fleet
+
+
+JIT_MIN_ROBOTS = 64  # auto: fleets this large run in the compiled kernel, if numba is installed
+
+
+def use_kernel(n_robots: int, accelerate: bool | None = None) -> bool:
+    """Whether `simulate` runs the compiled kernel: `accelerate`, else PATHSYNC_JIT, else by fleet size."""
+    if accelerate is None:
+        env = os.environ.get("PATHSYNC_JIT", "")
+        accelerate = {"0": False, "1": True}.get(env, n_robots >= JIT_MIN_ROBOTS)
+    if not accelerate:
+        return False
+    try:
+        import sim.kernel  # noqa: F401
+    except ImportError:
+        return False
+    return True
 
 
 def _record_values(y: np.ndarray, ev: Evaluation) -> dict[str, np.ndarray]:
@@ -39,8 +64,12 @@ def _record_values(y: np.ndarray, ev: Evaluation) -> dict[str, np.ndarray]:
 
 
 def simulate(sc: Scenario, *, duration_s: float | None = None, record_every: int | None = None,
-             record: bool = True, progress: Callable[[float], None] | None = None) -> SimResult:
-    """Run the fleet from its initial state for duration_s (default: the scenario's)."""
+             record: bool = True, progress: Callable[[float], None] | None = None,
+             accelerate: bool | None = None) -> SimResult:
+    """Run the fleet from its initial state for duration_s (default: the scenario's).
+
+    accelerate: True runs the compiled kernel (if numba is installed), False the numpy path,
+    None decides by fleet size (`use_kernel`)."""
     duration = sc.duration_s if duration_s is None else duration_s
     dt = sc.dt_s
     steps = int(round(duration / dt))
@@ -64,6 +93,32 @@ def simulate(sc: Scenario, *, duration_s: float | None = None, record_every: int
     y = sc.initial_state()
     k = 0
     progress_every = max(1, steps // 100)
+    if use_kernel(len(sc.robots), accelerate):
+        from sim.kernel import FleetKernel, fleet_arrays
+
+        kern = FleetKernel(fleet_arrays(paths, A, deg, coord, gains, vmin, vmax), dt)
+        y = np.array(y, dtype=np.float64, order="C")
+        kern.start(y)
+        n = 0
+        while True:
+            rec_now = record and n % every == 0
+            y_at_n = y.copy() if rec_now else y
+            chunk = 0
+            if n < steps:
+                chunk = min(steps, (n // every + 1) * every, (n // progress_every + 1) * progress_every) - n
+            out_of_range += kern.advance(y, chunk, rec_now)
+            if rec_now:
+                times[k] = n * dt
+                for c, vals in _record_values(y_at_n, Evaluation(None, *kern.rec)).items():
+                    cols[c][k] = vals
+                k += 1
+            if progress is not None and n % progress_every == 0:
+                progress(n * dt)
+            if n == steps:
+                break
+            n += chunk
+        ts = Timeseries(times[:k], sc.robot_ids, {c: a[:k] for c, a in cols.items()})
+        return SimResult(ts, y, out_of_range, steps, "numba")
     for n in range(steps + 1):
         if n < steps:
             y_next, ev = rk4_step(rhs, y, dt)

@@ -33,7 +33,7 @@ EVENT_COLUMNS = ("t", "kind", "robot", "detail")
 
 def versions() -> dict[str, str]:
     out = {"python": platform.python_version()}
-    for pkg in ("pathsync", "numpy", "scipy", "msgpack", "eclipse-zenoh", "matplotlib"):
+    for pkg in ("pathsync", "numpy", "scipy", "msgpack", "eclipse-zenoh", "matplotlib", "numba"):
         try:
             out[pkg] = metadata.version(pkg)
         except metadata.PackageNotFoundError:

@@ -30,7 +30,7 @@ def run_simulation(sc: Scenario, out: str | os.PathLike[str], *, duration_s: flo
                               nominal_speed=nominal_speeds(sc), vd_out_of_range=res.vd_out_of_range)
     metrics["kind"] = "sim"
     rundir.write_json(d / "metrics.json", metrics)
-    rundir.write_json(d / "meta.json", rundir.meta(sc, kind="sim", steps=res.steps, started_unix=t0,
+    rundir.write_json(d / "meta.json", rundir.meta(sc, kind="sim", steps=res.steps, engine=res.engine, started_unix=t0,
                                                    wall_time_s=time.time() - t0))
     rundir.finish(d)
     return d, metrics
