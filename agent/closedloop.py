@@ -102,5 +102,5 @@ def evaluate(state: np.ndarray, paths: PathSet | PathOf, gains: Gains, coord: Co
     # one robot: plain floats, several times faster than numpy scalars
     Xq, Yq, psiB, v, r, s = state.tolist() if state.ndim == 1 else state
     q = closed_loop(Xq, Yq, psiB, v, r, s, paths.frame(s), gains, coord, degree, neighbour_sum)
-    deriv = xp.stack([q.dX, q.dY, q.dpsi, q.dv, q.dr, q.ds])  # (2)
-    return Evaluation(deriv, q.x1, q.y1, q.psi1, q.gamma, q.u, q.vd, q.F, q.N, q.sdot, q.V2)
+    # Laws is (dX, dY, dpsi, dv, dr, ds) followed by Evaluation's fields after `deriv`, in order
+    return Evaluation(xp.stack(q[:6]), *q[6:])

@@ -190,7 +190,17 @@ def _advance(y, steps, dt, rec, record, ys, K, ga, gb, fleet):
     return bad
 
 
-PARALLEL_MIN_ROBOTS = 2048  # below this the threads' start-up per stage costs more than they save
+PARALLEL_MIN_ROBOTS = 1000  # below this a second thread gains little, and loses much on a busy machine
+
+
+def threads_for(n_robots: int) -> int:
+    """Threads the kernel uses for a fleet of n_robots: one for small fleets, else $PATHSYNC_JIT_THREADS
+    (a sweep's worker processes set 1), else numba's default (every core)."""
+    if n_robots < PARALLEL_MIN_ROBOTS:
+        return 1
+    env = os.environ.get("PATHSYNC_JIT_THREADS", "")
+    default = numba.config.NUMBA_NUM_THREADS
+    return max(1, min(int(env), default)) if env.isdigit() and int(env) > 0 else default
 
 
 class FleetKernel:
@@ -201,7 +211,7 @@ class FleetKernel:
         self._flat = flatten(fleet)
         self.dt = float(dt)
         n = fleet.kind.size
-        self.parallel = n >= PARALLEL_MIN_ROBOTS if parallel is None else parallel
+        self.threads = threads_for(n) if parallel is None else (numba.config.NUMBA_NUM_THREADS if parallel else 1)
         self._ys = np.empty((6, n))
         self._K = np.empty((4, 6, n))
         self._ga = np.empty(n)
@@ -215,8 +225,7 @@ class FleetKernel:
     def advance(self, y: np.ndarray, steps: int, record: bool) -> int:
         """`steps` steps (0: only evaluate at y); `rec` holds the evaluation at the start if `record`."""
         threads = numba.get_num_threads()
-        if not self.parallel:
-            numba.set_num_threads(1)
+        numba.set_num_threads(self.threads)
         try:
             return int(_advance(y, steps, self.dt, self.rec, record, self._ys, self._K, self._ga, self._gb,
                                 self._flat))

@@ -311,6 +311,12 @@ def prepare(scenario: str, param_texts: Sequence[str], *, seed: int | None = Non
     return params, points, datas, netsim
 
 
+def _one_kernel_thread() -> None:
+    """In a sweep's worker process: the workers already fill the cores, so the compiled
+    fleet kernel (sim/kernel.py) must not start threads of its own."""
+    os.environ["PATHSYNC_JIT_THREADS"] = "1"
+
+
 def run_sweep(scenario: str, param_texts: Sequence[str], out: str | os.PathLike[str], *, workers: int | None = None,
               seed: int | None = None, duration_s: float | None = None, progress: bool = True,
               command: Sequence[str] | None = None) -> SweepResult:
@@ -333,7 +339,8 @@ def run_sweep(scenario: str, param_texts: Sequence[str], out: str | os.PathLike[
                 bar.step(point_text(params, points[i]))
     else:
         ctx = multiprocessing.get_context("spawn")
-        pool = ProcessPoolExecutor(max_workers=min(workers, len(jobs)), mp_context=ctx)
+        pool = ProcessPoolExecutor(max_workers=min(workers, len(jobs)), mp_context=ctx,
+                                   initializer=_one_kernel_thread)
         try:
             pending = {pool.submit(_run_indexed, job) for job in jobs}
             while pending:
