@@ -13,7 +13,7 @@ briefly.  Prints one line per size, then one JSON line {"N": robot-steps/s, ...}
 chosen engine.
 
 The laws are the ones of agent/ (the same functions the robot process calls); nothing here
-is a second copy.  Run it under `flock /tmp/pathsync-heavy.lock` on a shared machine.
+is a second copy.  On a shared machine, run it alone (under the heavy-run lock, `flock`).
 """
 
 from __future__ import annotations
