@@ -161,3 +161,13 @@ def test_sim_paper_writes_a_run_directory(tmp_path: Path) -> None:
     assert resolved.replace(duration_s=original.duration_s) == original
     check = pathsync("check", os.fspath(out / "scenario.toml"))
     assert check.returncode == 0 and check.stdout == f"{out / 'scenario.toml'}: ok: scenario 'paper', 4 robots, 4 edges\n"
+
+
+def test_a_reader_that_leaves_early_gets_no_traceback() -> None:
+    """`pathsync compose SCENARIO | head -0`: stdout's reader is gone before the first write."""
+    p = subprocess.Popen([sys.executable, "-m", "sim.cli", "compose", "scenarios/paper.toml"], cwd=REPO,
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    p.stdout.close()
+    err = p.stderr.read().decode()
+    assert p.wait(timeout=60) == 141
+    assert err == ""
