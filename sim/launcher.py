@@ -442,9 +442,13 @@ class Launcher:
                 pass
 
 
+COMPARE_MAX_S = 600.0  # simulated seconds: a soak of hours is not re-simulated to its end
+
+
 def compare_with_sim(sc: Scenario, ts, duration_s: float) -> dict[str, Any]:
-    """How far the fleet ended from `pathsync sim` on the same scenario."""
-    res = simulate(sc, duration_s=duration_s)
+    """How far the fleet was from `pathsync sim` on the same scenario, at the end of the run or
+    after COMPARE_MAX_S if that comes first (`t_compared_s` says which)."""
+    res = simulate(sc, duration_s=min(duration_s, COMPARE_MAX_S))
     sim_ts = res.timeseries
     common = np.intersect1d(np.round(ts.t, 9), np.round(sim_ts.t, 9))
     if common.size == 0:
