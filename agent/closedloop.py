@@ -6,7 +6,7 @@ target.  `closed_loop` is the one place where the laws are composed, elementwise
 `evaluate` calls it on all robots at once (numpy arrays, with neighbour sums from
 the sparse Laplacian) for the fleet simulator, and on one robot (floats, with the
 latest values received) for the robot process; the compiled fleet kernel
-(sim/kernel.py) calls the same function on each robot's floats.
+(sim/engine/kernel.py) calls the same function on each robot's floats.
 """
 
 from __future__ import annotations

@@ -1,7 +1,7 @@
 """The fault model: what the network and the robots do wrong, when, and to which links.
 
 Pure data and pure functions: no I/O and no clock.  The simulated network
-(`sim.network`) and, later, each robot's receive path in the fleet ask the same
+(`sim.engine.network`) and, later, each robot's receive path in the fleet ask the same
 questions of the same `FaultSchedule`, per directed link (sender -> receiver),
 so one message can reach one neighbour and not another.
 

@@ -3,7 +3,7 @@
 `FaultyLinks` is an `agent.transport.Inbound` that wraps another one (the
 AgentProcess).  Every s message the transport hands over from sender j is put
 through the fate of the directed link j -> me, asked of the very
-`agent.faults.LinkChannel` that `sim.network.SimNetwork` uses, with the same
+`agent.faults.LinkChannel` that `sim.engine.network.SimNetwork` uses, with the same
 per-link generator (`link_rng(seed, (j, me))`), in the robot's own simulated
 time (its injected clock): cut and lost messages go no further, each delivered
 copy (two when duplicated) waits in a heap until its delay (plus any reorder

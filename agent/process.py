@@ -115,7 +115,7 @@ class AgentProcess:
         self.schedule: FaultSchedule | None = schedule_of(sc)
         a = self.schedule.agent if self.schedule is not None else None
         # with a [faults] table, its [faults.agent] settings (their defaults if it is absent), as
-        # sim.netsim does; without one, the paper's law (no failure detection)
+        # sim.engine.netsim does; without one, the paper's law (no failure detection)
         node_opts = NodeOptions(publish_every=every, telemetry_every=sc.record_every,
                                 compensate_delay=opts.compensate_delay or bool(a and a.compensate_delay),
                                 **({"detect_failures": a.detect_failures, "stale_timeout_s": a.stale_timeout_s}

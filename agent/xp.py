@@ -4,7 +4,7 @@ The control laws are written once.  The fleet simulator calls them on numpy
 arrays over all robots; the robot process calls them on plain floats, where
 numpy's per-call overhead would cost ten times the arithmetic.  Each function
 here picks the `math` version for a float and the numpy ufunc for an array.  In
-the compiled fleet kernel (sim/kernel.py), `agent.jit` gives each its `math`
+the compiled fleet kernel (sim/engine/kernel.py), `agent.jit` gives each its `math`
 version on one robot's floats.
 """
 

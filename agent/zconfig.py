@@ -21,7 +21,7 @@ def zenoh_config(mode: str, *, listen: Sequence[str] = (), connect: Sequence[str
     """A config for mode 'router', 'peer' or 'client', reaching only the endpoints named.
 
     If $PATHSYNC_ZENOH_EXTRA names a file, its entries (credentials, TLS, the router's access
-    control: see sim.secure) are applied too: secrets reach a process that way, never on its
+    control: see sim.fleet.secure) are applied too: secrets reach a process that way, never on its
     command line.  With `connect_retry`, opening the session waits, retrying, until one of the
     connect endpoints answers, instead of failing at once: for containers started before their
     router is up (a name that does not resolve yet is retried like a refused connection)."""

@@ -21,7 +21,7 @@ sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 
 from sim_throughput import ring_scenario  # noqa: E402
 
-from sim.kernel import FleetKernel, fleet_arrays  # noqa: E402
+from sim.engine.kernel import FleetKernel, fleet_arrays  # noqa: E402
 
 
 def main() -> None:

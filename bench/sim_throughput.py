@@ -3,7 +3,7 @@
     python bench/sim_throughput.py [--sizes 100,1000,10000,100000] [--steps 200] [--repeat 3]
                                    [--engine auto|numba|numpy] [--compare] [--quick]
 
-Each size runs `sim.fleet.simulate` (the whole simulator: RK4, neighbour sums, the
+Each size runs `sim.engine.ideal.simulate` (the whole simulator: RK4, neighbour sums, the
 vd-range check; no recording) on a ring of N robots on circles, `--repeat` times, and
 keeps the best wall time.  The engine is what `simulate` would pick (auto: the compiled
 kernel for N >= 64 when numba is installed), or the one forced; one warm-up run of two
@@ -27,7 +27,7 @@ import time
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
-from sim.fleet import simulate, use_kernel  # noqa: E402
+from sim.engine.ideal import simulate, use_kernel  # noqa: E402
 from sim.scenario import load_scenario_dict  # noqa: E402
 
 
@@ -77,7 +77,7 @@ def main() -> None:
     out = {}
     for n in (int(x) for x in args.sizes.split(",")):
         if accelerate is not False and use_kernel(n, accelerate):
-            from sim.kernel import threads_for
+            from sim.engine.kernel import threads_for
 
             extra = f", {threads_for(n)} thread{'s' if threads_for(n) > 1 else ''}"
         else:

@@ -1,5 +1,5 @@
 # One image for every part of a compose fleet: the Zenoh router, the recorder and the robots
-# (see sim/compose.py).  pathsync and its dependencies come in as wheels built on the host
+# (see sim/docker/compose.py).  pathsync and its dependencies come in as wheels built on the host
 # (bash docker/wheels.sh writes them into docker/wheels/), so the build needs no network.
 #
 #   docker build --network none -t pathsync:local docker                  # on python:3.11-slim

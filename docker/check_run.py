@@ -42,10 +42,9 @@ REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
 from agent.faultylink import schedule_of  # noqa: E402
-from sim.fleet import simulate  # noqa: E402
-from sim.runs import nominal_speeds  # noqa: E402
+from sim.engine.ideal import simulate  # noqa: E402
 from sim.scenario import load_scenario  # noqa: E402
-from sim.timeseries import Timeseries  # noqa: E402
+from sim.results.timeseries import Timeseries  # noqa: E402
 
 SPEED_BEFORE_MPS = 0.15   # mean over 17.9-19.9 s; pathsync sim: at most 0.08 off
 SPEED_WINDOW_S = 2.0
@@ -78,7 +77,7 @@ def main(argv: list[str] | None = None) -> int:
     crashes = [c for c in (sched.node_changes() if sched else []) if c.kind == "crash"]
     # without a crash (the paper's own scenario) the whole run is "before the kill"
     killed, t_kill = (crashes[0].robot, crashes[0].t) if crashes else ("", sc.duration_s + sc.dt_s)
-    nominal = nominal_speeds(sc)
+    nominal = sc.nominal_speeds()
     results: list[tuple[str, bool, str]] = []
 
     def check(name: str, ok: bool, figure: str) -> None:

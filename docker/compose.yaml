@@ -12,7 +12,7 @@ services:
     init: true
     command: [pathsync, router, --listen, "tcp/0.0.0.0:7447", --exit-on, pathsync/paper/done]
     healthcheck:
-      test: [CMD, python, -m, sim.health, listening, "7447"]
+      test: [CMD, python, -m, sim.docker.health, listening, "7447"]
       interval: "2s"
       timeout: "5s"
       retries: 30
@@ -29,7 +29,7 @@ services:
     init: true
     command: [pathsync, record-run, /pathsync/scenario.toml, --connect, "tcp/router:7447", --out, /runs/compose-paper, --time-scale, "${PATHSYNC_TIME_SCALE:-1}"]
     healthcheck:
-      test: [CMD, python, -m, sim.health, connected, "7447"]
+      test: [CMD, python, -m, sim.docker.health, connected, "7447"]
       interval: "10s"
       timeout: "5s"
       retries: 30
@@ -53,7 +53,7 @@ services:
     init: true
     command: [pathsync, agent, /pathsync/scenario.toml, --robot, r1, --connect, "tcp/router:7447", --connect-retry, --epoch, announce, --time-scale, "${PATHSYNC_TIME_SCALE:-1}"]
     healthcheck:
-      test: [CMD, python, -m, sim.health, connected, "7447"]
+      test: [CMD, python, -m, sim.docker.health, connected, "7447"]
       interval: "10s"
       timeout: "5s"
       retries: 30
@@ -71,7 +71,7 @@ services:
     init: true
     command: [pathsync, agent, /pathsync/scenario.toml, --robot, r2, --connect, "tcp/router:7447", --connect-retry, --epoch, announce, --time-scale, "${PATHSYNC_TIME_SCALE:-1}"]
     healthcheck:
-      test: [CMD, python, -m, sim.health, connected, "7447"]
+      test: [CMD, python, -m, sim.docker.health, connected, "7447"]
       interval: "10s"
       timeout: "5s"
       retries: 30
@@ -89,7 +89,7 @@ services:
     init: true
     command: [pathsync, agent, /pathsync/scenario.toml, --robot, r3, --connect, "tcp/router:7447", --connect-retry, --epoch, announce, --time-scale, "${PATHSYNC_TIME_SCALE:-1}"]
     healthcheck:
-      test: [CMD, python, -m, sim.health, connected, "7447"]
+      test: [CMD, python, -m, sim.docker.health, connected, "7447"]
       interval: "10s"
       timeout: "5s"
       retries: 30
@@ -107,7 +107,7 @@ services:
     init: true
     command: [pathsync, agent, /pathsync/scenario.toml, --robot, r4, --connect, "tcp/router:7447", --connect-retry, --epoch, announce, --time-scale, "${PATHSYNC_TIME_SCALE:-1}"]
     healthcheck:
-      test: [CMD, python, -m, sim.health, connected, "7447"]
+      test: [CMD, python, -m, sim.docker.health, connected, "7447"]
       interval: "10s"
       timeout: "5s"
       retries: 30

@@ -9,6 +9,8 @@ import time
 from typing import Sequence
 
 from agent.zconfig import DEFAULT_ROUTER
+from sim.args import positive, robot_seconds
+from sim.results.summary import summary_line
 from topology.fields import InputError, Problem
 
 
@@ -59,21 +61,30 @@ def cmd_sim(args: argparse.Namespace) -> int:
     show, done = _progress_line("sim", duration)
     if sc.faults:
         # a fault schedule needs robot nodes exchanging messages: the networked simulator
-        from sim.netsim import load_fault_scenario, run_netsim
+        from sim.engine.netsim import load_fault_scenario
+        from sim.runs import run_netsim
 
         _, schedule = load_fault_scenario(args.scenario)
         d, metrics = run_netsim(sc, schedule, args.out, duration_s=args.duration, progress=show)
     else:
         d, metrics = run_simulation(sc, args.out, duration_s=args.duration, progress=show)
     done()
-    sp = metrics["final_spread"]
-    print(f"wrote {d}: final spread {'n/a' if sp is None else format(sp, '.3g')}, speeds "
-          + ", ".join(f"{r}={v:.4f}" for r, v in metrics["final_speed_mps"].items() if v is not None))
+    print(summary_line(d, metrics))
+    return 0
+
+
+def cmd_netsim(args: argparse.Namespace) -> int:
+    from sim.engine.netsim import load_fault_scenario
+    from sim.runs import run_netsim
+
+    sc, sched = load_fault_scenario(args.scenario)
+    d, m = run_netsim(sc, sched, args.out, seed=args.seed, duration_s=args.duration)
+    print(summary_line(d, m))
     return 0
 
 
 def cmd_report(args: argparse.Namespace) -> int:
-    from sim.report import write_report
+    from sim.results.report import write_report
 
     for p in write_report(args.run_dir):
         print(f"wrote {p}")
@@ -128,27 +139,20 @@ def cmd_agent(args: argparse.Namespace) -> int:
 
 
 def cmd_router(args: argparse.Namespace) -> int:
-    from sim.router import run_router
+    from sim.fleet.router import run_router
 
     return run_router(tuple(args.listen or (DEFAULT_ROUTER,)), exit_on=args.exit_on)
 
 
 def cmd_record(args: argparse.Namespace) -> int:
-    from sim.recorder import run_recorder
+    from sim.fleet.recorder import run_recorder
 
     return run_recorder(args.fleet, list(args.connect or ()), args.out, mode=args.mode, listen=list(args.listen or ()),
                         connect_retry=args.connect_retry)
 
 
-def _late(text: str) -> tuple[str, float]:
-    robot, sep, delay = text.partition("=")
-    if not sep:
-        raise argparse.ArgumentTypeError(f"expected ROBOT=SECONDS, got {text!r}")
-    return robot, _positive(delay)
-
-
 def cmd_up(args: argparse.Namespace) -> int:
-    from sim.launcher import FleetError, FleetOptions, run_fleet
+    from sim.fleet.launcher import FleetError, FleetOptions, run_fleet
     from sim.scenario import load_scenario
 
     sc = load_scenario(args.scenario)
@@ -157,13 +161,13 @@ def cmd_up(args: argparse.Namespace) -> int:
     if unknown:
         raise InputError([Problem(args.scenario, "robots", f"--late names no robot of this scenario: {unknown[0]!r}")])
     if args.secure and args.mode == "peer":
-        from sim.secure import PEER_MODE_MESSAGE
+        from sim.fleet.secure import PEER_MODE_MESSAGE
 
         raise InputError([Problem("pathsync up", "", PEER_MODE_MESSAGE)])
     opts = FleetOptions(time_scale=args.time_scale, duration_s=args.duration, mode=args.mode, port=args.port,
                         late_s=late, compare_sim=not args.no_compare, publish_rate_hz=args.publish_rate,
                         compensate_delay=args.compensate_delay, stagger=args.stagger, secure=args.secure)
-    from sim.secure import SecureError
+    from sim.fleet.secure import SecureError
 
     try:
         d, metrics, complete = run_fleet(sc, args.out, opts)
@@ -173,15 +177,12 @@ def cmd_up(args: argparse.Namespace) -> int:
     except SecureError as exc:  # before any process started
         print(f"pathsync up: {exc}", file=sys.stderr)
         return 1
-    sp = metrics.get("final_spread")
-    speeds = metrics.get("final_speed_mps") or {}
-    print(f"wrote {d}: final spread {sp if sp is None else format(sp, '.3g')}, speeds "
-          + ", ".join(f"{r}={v:.4f}" for r, v in speeds.items() if v is not None))
+    print(summary_line(d, metrics))
     return 0 if complete else 130
 
 
 def cmd_export(args: argparse.Namespace) -> int:
-    from sim.recording import read_recording
+    from sim.results.recording import read_recording
 
     rec = read_recording(args.recording)
     ts = rec.timeseries()
@@ -190,16 +191,6 @@ def cmd_export(args: argparse.Namespace) -> int:
     print(f"{args.recording}: {state} {rec.messages} messages, {ts.t.size} time steps of {len(ts.robots)} robots"
           f" -> {args.csv}")
     return 0
-
-
-def _positive(text: str) -> float:
-    try:
-        x = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
-    if not x > 0 or x != x or x == float("inf"):
-        raise argparse.ArgumentTypeError(f"must be a positive number, got {text!r}")
-    return x
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -224,11 +215,11 @@ def build_parser() -> argparse.ArgumentParser:
                    help=f"Zenoh endpoint to connect to (repeatable; default {DEFAULT_ROUTER} in client mode)")
     a.add_argument("--listen", action="append", metavar="ENDPOINT", help="endpoint to listen on (peer mode)")
     a.add_argument("--mode", choices=("client", "peer"), default="client")
-    a.add_argument("--time-scale", type=_positive, default=1.0, metavar="K", help="run at real time x K")
+    a.add_argument("--time-scale", type=positive, default=1.0, metavar="K", help="run at real time x K")
     a.add_argument("--epoch", help="shared start epoch: Unix seconds, 'now', or 'announce' to wait for a "
                    "launcher to announce it (default: now)", default="now")
-    a.add_argument("--duration", type=_positive, help="simulated seconds (default: the scenario's)")
-    a.add_argument("--publish-rate", type=_positive, metavar="HZ", help="s messages per simulated second "
+    a.add_argument("--duration", type=positive, help="simulated seconds (default: the scenario's)")
+    a.add_argument("--publish-rate", type=positive, metavar="HZ", help="s messages per simulated second "
                    "(default 50, at most one per control step)")
     a.add_argument("--compensate-delay", action="store_true",
                    help="predict each neighbour's s forward from its timestamp at the nominal rate")
@@ -259,16 +250,16 @@ def build_parser() -> argparse.ArgumentParser:
     u = sub.add_parser("up", help="run the fleet: router, recorder and one process per robot")
     u.add_argument("scenario")
     u.add_argument("--out", required=True, help="run directory to write")
-    u.add_argument("--time-scale", type=_positive, default=1.0, metavar="K", help="run at real time x K")
-    u.add_argument("--duration", type=_positive, help="simulated seconds (default: the scenario's)")
+    u.add_argument("--time-scale", type=positive, default=1.0, metavar="K", help="run at real time x K")
+    u.add_argument("--duration", type=positive, help="simulated seconds (default: the scenario's)")
     u.add_argument("--mode", choices=("client", "peer"), default="client",
                    help="client: every robot links to one router (default); peer: robots link only to their "
                         "neighbours")
     u.add_argument("--port", type=int, help="router port (default: a free port)")
-    u.add_argument("--late", type=_late, action="append", metavar="ROBOT=SECONDS",
+    u.add_argument("--late", type=robot_seconds, action="append", metavar="ROBOT=SECONDS",
                    help="start this robot's process that many simulated seconds after the others")
     u.add_argument("--no-compare", action="store_true", help="skip the comparison with `pathsync sim`")
-    u.add_argument("--publish-rate", type=_positive, metavar="HZ",
+    u.add_argument("--publish-rate", type=positive, metavar="HZ",
                    help="s messages per simulated second (default 50, at most one per control step)")
     u.add_argument("--compensate-delay", action="store_true",
                    help="agents predict each neighbour's s forward from its timestamp")
@@ -289,12 +280,21 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("run_dir")
     r.set_defaults(func=cmd_report)
 
-    from sim.netsim import add_subcommand as add_netsim  # the networked simulator with faults
-    add_netsim(sub)
-    from sim.sweep import add_subcommand as add_sweep  # grids of runs over scenario parameters
-    add_sweep(sub)
-    from sim.compose import add_subcommands as add_compose  # docker-compose fleets
-    add_compose(sub)
+    n = sub.add_parser("netsim", help="run the fleet of robot nodes through a simulated faulty network")
+    n.add_argument("scenario")
+    n.add_argument("--out", required=True, help="run directory to write")
+    n.add_argument("--duration", type=float, help="simulated seconds (default: the scenario's)")
+    n.add_argument("--seed", type=int, help="root seed (default: the scenario's)")
+    n.set_defaults(func=cmd_netsim)
+
+    # the subsystems that own their subcommands: each registered here, none by another
+    from sim.docker import compose, conductor, hostfaults
+    from sim import sweep
+
+    sweep.add_subcommand(sub)
+    compose.add_subcommand(sub)
+    conductor.add_subcommand(sub)
+    hostfaults.add_subcommand(sub)
     return p
 
 

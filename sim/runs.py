@@ -1,36 +1,64 @@
-"""A simulator run, start to finish: simulate, then write the run directory."""
+"""A simulator run, start to finish: simulate (the ideal engine, or the networked one), then write
+the run directory."""
 
 from __future__ import annotations
 
 import os
 import time
+from collections import Counter
 from pathlib import Path
 from typing import Any, Callable
 
-from sim import rundir
-from sim.fleet import simulate
-from sim.metrics import compute_metrics
+from agent.faults import FaultSchedule
+from sim.engine.ideal import simulate
+from sim.engine.netsim import simulate_network
+from sim.results import rundir
+from sim.results.metrics import scenario_metrics
 from sim.scenario import Scenario
 
-
-def nominal_speeds(sc: Scenario) -> dict[str, float]:
-    """The speeds of (13) on the synchronised manifold: lambda_i * va_hat."""
-    return {r.id: r.lam * sc.speed.va_hat for r in sc.robots}
+Progress = Callable[[float], None]
 
 
 def run_simulation(sc: Scenario, out: str | os.PathLike[str], *, duration_s: float | None = None,
-                   progress: Callable[[float], None] | None = None) -> tuple[Path, dict[str, Any]]:
+                   progress: Progress | None = None) -> tuple[Path, dict[str, Any]]:
+    """`pathsync sim` of a scenario without faults: the ideal coupled closed loop."""
     t0 = time.time()
     d = rundir.begin(out)
     rundir.write_scenario(d, sc if duration_s is None else sc.replace(duration_s=duration_s))
     res = simulate(sc, duration_s=duration_s, progress=progress)
     rundir.write_timeseries(d, res.timeseries)
     rundir.write_events(d, [])
-    metrics = compute_metrics(res.timeseries, vmin=sc.speed.vmin_mps, vmax=sc.speed.vmax_mps,
-                              nominal_speed=nominal_speeds(sc), vd_out_of_range=res.vd_out_of_range)
+    metrics = scenario_metrics(sc, res.timeseries, res.vd_out_of_range)
     metrics["kind"] = "sim"
     rundir.write_json(d / "metrics.json", metrics)
     rundir.write_json(d / "meta.json", rundir.meta(sc, kind="sim", steps=res.steps, engine=res.engine, started_unix=t0,
+                                                   wall_time_s=time.time() - t0))
+    rundir.finish(d)
+    return d, metrics
+
+
+def run_netsim(sc: Scenario, schedule: FaultSchedule, out: str | os.PathLike[str], *, seed: int | None = None,
+               duration_s: float | None = None, progress: Progress | None = None) -> tuple[Path, dict[str, Any]]:
+    """`pathsync netsim`: the robot nodes over the simulated network; the run directory as `pathsync sim`
+    writes it, plus the events."""
+    t0 = time.time()
+    seed = sc.seed if seed is None else seed
+    sc = sc.replace(seed=seed, **({} if duration_s is None else {"duration_s": duration_s}))
+    d = rundir.begin(out)
+    rundir.write_scenario(d, sc if sc.faults or not schedule.raw else sc.replace(faults=schedule.raw))
+    res = simulate_network(sc, schedule, progress=progress)
+    rundir.write_timeseries(d, res.timeseries)
+    rundir.write_events(d, res.events)
+    metrics = scenario_metrics(sc, res.timeseries, res.vd_out_of_range)
+    metrics["kind"] = "netsim"
+    metrics["events"] = dict(sorted(Counter(e[1] for e in res.events).items()))
+    metrics["final_status"] = res.status
+    # what each robot counted, as a fleet run's metrics.json has it (from the robots' telemetry)
+    metrics["robots"] = {r: {"ticks": n.count.ticks, "published": n.count.published,
+                             "rx": dict(sorted(n.count.rx.items())), "drops": dict(sorted(n.count.drops.items()))}
+                         for r, n in res.nodes.items()}
+    rundir.write_json(d / "metrics.json", metrics)
+    rundir.write_json(d / "meta.json", rundir.meta(sc, kind="netsim", steps=res.steps, started_unix=t0,
                                                    wall_time_s=time.time() - t0))
     rundir.finish(d)
     return d, metrics

@@ -11,8 +11,8 @@ param varying slowest.  A param naming a fault entry one past the last (`faults.
 on a scenario without loss) creates it; an index further on is an error.
 
 Every grid point is validated before anything runs, as a scenario file is.  The whole grid
-runs on one simulator: the networked one (`sim.netsim`) when the scenario has a [faults]
-table or a param is under `faults.`, else the ideal one (`sim.fleet`).  Every point uses the
+runs on one simulator: the networked one (`sim.engine.netsim`) when the scenario has a [faults]
+table or a param is under `faults.`, else the ideal one (`sim.engine.ideal`).  Every point uses the
 same root seed (common random numbers), so points differ only by their parameters.  Only the
 metrics of each run are kept; DIR gets sweep.csv, sweep.json and figures.
 """
@@ -23,7 +23,6 @@ import argparse
 import copy
 import csv
 import io
-import json
 import math
 import multiprocessing
 import os
@@ -35,7 +34,7 @@ from dataclasses import dataclass
 from decimal import Decimal, InvalidOperation
 from itertools import product
 from pathlib import Path
-from typing import Any, Callable, Sequence
+from typing import Any, Sequence
 
 from topology.fields import Errors, InputError, Problem, Table, read_toml
 
@@ -201,28 +200,26 @@ def validate(data: dict[str, Any], name: str) -> None:
 def run_point(data: dict[str, Any], name: str, netsim: bool) -> dict[str, Any]:
     """Simulate one scenario dict and return its metrics (no time series is kept)."""
     from agent.faults import FaultSchedule, parse_faults
-    from sim.metrics import compute_metrics
+    from sim.results.metrics import scenario_metrics
     from sim.scenario import parse_scenario
 
     errors = Errors(name)
     sc = parse_scenario(data, name, Path(name).parent, errors)
     errors.raise_if_any()
     assert sc is not None
-    nominal = {r.id: r.lam * sc.speed.va_hat for r in sc.robots}
     if netsim:
-        from sim.netsim import simulate_network
+        from sim.engine.netsim import simulate_network
 
         sched = parse_faults(Table(sc.faults, "faults", errors), sc.robot_ids) if sc.faults else FaultSchedule()
         errors.raise_if_any()
         res = simulate_network(sc, sched)
         ts, out_of_range = res.timeseries, res.vd_out_of_range
     else:
-        from sim.fleet import simulate
+        from sim.engine.ideal import simulate
 
         res = simulate(sc)
         ts, out_of_range = res.timeseries, res.vd_out_of_range
-    m = compute_metrics(ts, vmin=sc.speed.vmin_mps, vmax=sc.speed.vmax_mps, nominal_speed=nominal,
-                        vd_out_of_range=out_of_range)
+    m = scenario_metrics(sc, ts, out_of_range)
     settle = {k: None if v is None else round(v, 6) for k, v in m["settling_time_s"].items()}  # record times
     return {"final_spread": m["final_spread"], "settling_time_1e-2_s": settle["0.01"],
             "settling_time_1e-3_s": settle["0.001"],
@@ -313,14 +310,14 @@ def prepare(scenario: str, param_texts: Sequence[str], *, seed: int | None = Non
 
 def _one_kernel_thread() -> None:
     """In a sweep's worker process: the workers already fill the cores, so the compiled
-    fleet kernel (sim/kernel.py) must not start threads of its own."""
+    fleet kernel (sim/engine/kernel.py) must not start threads of its own."""
     os.environ["PATHSYNC_JIT_THREADS"] = "1"
 
 
 def run_sweep(scenario: str, param_texts: Sequence[str], out: str | os.PathLike[str], *, workers: int | None = None,
               seed: int | None = None, duration_s: float | None = None, progress: bool = True,
               command: Sequence[str] | None = None) -> SweepResult:
-    from sim import rundir
+    from sim.results import rundir
 
     t0 = time.time()
     params, points, datas, netsim = prepare(scenario, param_texts, seed=seed, duration_s=duration_s)

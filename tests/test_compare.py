@@ -6,8 +6,8 @@ from pathlib import Path
 
 import pytest
 
-import sim.launcher as launcher
-from sim.fleet import simulate
+import sim.fleet.launcher as launcher
+from sim.engine.ideal import simulate
 from sim.scenario import load_scenario
 
 PAPER = Path(__file__).resolve().parents[1] / "scenarios" / "paper.toml"

@@ -23,10 +23,10 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from fleetutil import pathsync
-from sim import health
-from sim.compose import ComposeOptions, compose_spec, render, to_yaml, yaml_scalar
-from sim.hostfaults import plan
-from sim.launcher import free_port
+from sim.docker import health
+from sim.docker.compose import ComposeOptions, compose_spec, render, to_yaml, yaml_scalar
+from sim.docker.hostfaults import plan
+from sim.fleet.launcher import free_port
 from sim.scenario import load_scenario, load_scenario_dict
 from test_cli import assert_no_traceback
 from test_cli import pathsync as pathsync_exe
@@ -53,7 +53,7 @@ def test_every_service_has_init_pull_never_a_healthcheck_and_only_the_fleet_netw
         assert svc["pull_policy"] == "never", name
         assert svc["image"] == "pathsync:local", name
         check = "listening" if name == "router" else "connected"
-        assert svc["healthcheck"]["test"] == ["CMD", "python", "-m", "sim.health", check, "7447"], name
+        assert svc["healthcheck"]["test"] == ["CMD", "python", "-m", "sim.docker.health", check, "7447"], name
         assert svc["networks"] == ["fleet"], name
         assert "ports" not in svc and "network_mode" not in svc, name
     for name in ("recorder", "r1", "r2", "r3", "r4"):
@@ -134,7 +134,7 @@ def test_the_cli_writes_the_committed_file(tmp_path):
     ("pathsync", "pathsync"),
     ("--connect", "--connect"),
     ("-m", "-m"),
-    ("sim.health", "sim.health"),
+    ("sim.docker.health", "sim.docker.health"),
     ("/runs/compose-paper", "/runs/compose-paper"),
     ("7447", '"7447"'),
     ("2s", '"2s"'),
@@ -228,7 +228,7 @@ def test_tcp_table_rows():
 
 
 def _health(*args: str) -> subprocess.CompletedProcess[str]:
-    return subprocess.run([sys.executable, "-m", "sim.health", *args], capture_output=True, text=True, cwd=REPO)
+    return subprocess.run([sys.executable, "-m", "sim.docker.health", *args], capture_output=True, text=True, cwd=REPO)
 
 
 def test_healthcheck_sees_a_real_listener_and_a_real_connection():

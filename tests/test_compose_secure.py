@@ -28,11 +28,11 @@ import yaml
 
 from agent.zconfig import EXTRA_ENV, zenoh_config
 from fleetutil import read_json
-from sim.compose import ComposeOptions, compose_spec
-from sim.composesecure import SECRETS_MOUNT, done_key, service_secrets, write_secrets
-from sim.launcher import free_port
+from sim.docker.compose import ComposeOptions, compose_spec
+from sim.docker.secrets import SECRETS_MOUNT, done_key, service_secrets, write_secrets
+from sim.fleet.launcher import free_port
 from sim.scenario import load_scenario
-from sim.secure import MONITOR, access_control
+from sim.fleet.secure import MONITOR, access_control
 from test_cli import assert_no_traceback
 from test_cli import pathsync as pathsync_exe
 from test_fleet import check_paper_convergence
@@ -216,7 +216,7 @@ def service_runs(sc_path: Path, port: int, scenario_file: Path, runs: Path, secr
 
 def test_the_secure_compose_fleet_converges_on_loopback_and_refuses_a_wrong_password(procs, tmp_path):
     sc = load_scenario(PAPER)
-    from sim import rundir
+    from sim.results import rundir
 
     rundir.write_scenario(tmp_path, sc)
     secrets = tmp_path / "secrets"

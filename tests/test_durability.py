@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from fleetutil import REPO, alive, children_of, pathsync, read_json, wait_gone
-from sim.recording import read_recording
+from sim.results.recording import read_recording
 
 PAPER = "scenarios/paper.toml"
 ROBOTS = ("r1", "r2", "r3", "r4")
@@ -104,7 +104,7 @@ def test_sigkill_of_the_recorder_loses_at_most_the_last_second(procs, tmp_path):
 def test_a_recording_cut_anywhere_reads_back_up_to_the_cut(tmp_path):
     """A complete recording cut at many byte offsets (a crash mid-write) never raises, and what
     reads back grows with the offset up to the whole file."""
-    from sim.recorder import Recorder
+    from sim.fleet.recorder import Recorder
 
     path = tmp_path / "full.mcap"
     with open(path, "wb") as fh:

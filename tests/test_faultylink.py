@@ -5,7 +5,7 @@ from __future__ import annotations
 from agent.faults import Cut, Delay, Duplicate, FaultSchedule, Links, Loss, Reorder, Window
 from agent.faultylink import FaultyLinks
 from agent.messages import SMessage
-from sim.network import SimNetwork
+from sim.engine.network import SimNetwork
 from topology.graph import Topology
 
 

@@ -14,8 +14,8 @@ import numpy as np
 import pytest
 
 from fleetutil import alive, children_of, pathsync, read_json, wait_gone
-from sim.metrics import spread
-from sim.recording import read_recording
+from sim.results.metrics import spread
+from sim.results.recording import read_recording
 from sim.scenario import load_scenario
 
 PAPER = "scenarios/paper.toml"

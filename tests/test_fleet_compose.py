@@ -2,7 +2,7 @@
 
 The router, `pathsync record-run` and one `pathsync agent --epoch announce --connect-retry`
 per robot are started as real processes with the very arguments the generated compose file
-gives each service (read from sim.compose.compose_spec, with the service name `router`
+gives each service (read from sim.docker.compose.compose_spec, with the service name `router`
 replaced by 127.0.0.1 and a free port), agents first, before the router is up.  The node
 faults go through the real `pathsync compose-faults`, with a stand-in for the docker CLI
 (a small script put first on PATH): a "container" is a local process, `docker kill`
@@ -22,10 +22,10 @@ import numpy as np
 import pytest
 
 from fleetutil import REPO, read_json
-from sim.compose import ComposeOptions, compose_spec
-from sim.launcher import free_port
+from sim.docker.compose import ComposeOptions, compose_spec
+from sim.fleet.launcher import free_port
 from sim.scenario import load_scenario
-from sim.timeseries import Timeseries
+from sim.results.timeseries import Timeseries
 
 CRASH = REPO / "scenarios" / "faults" / "crash.toml"
 K = "10"
@@ -63,7 +63,7 @@ def test_compose_services_run_the_crash_fleet_and_write_the_run_directory(procs,
     port = free_port()
     sc = load_scenario(CRASH)
     scenario_file = tmp_path / "scenario.toml"
-    from sim import rundir
+    from sim.results import rundir
 
     rundir.write_scenario(tmp_path, sc)  # what the compose file embeds: the resolved scenario
     runs = tmp_path / "runs"

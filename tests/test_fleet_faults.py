@@ -19,8 +19,8 @@ from pathlib import Path
 import numpy as np
 
 from fleetutil import REPO, alive, children_of, pathsync, read_json
-from sim.metrics import spread
-from sim.recording import read_recording
+from sim.results.metrics import spread
+from sim.results.recording import read_recording
 
 ROBOTS = ("r1", "r2", "r3", "r4")
 NOMINAL = {"r1": 1.0, "r2": 2.0, "r3": 3.0, "r4": 4.0}

@@ -33,9 +33,9 @@ import zenoh
 from agent.messages import SMessage
 from agent.zconfig import zenoh_config
 from fleetutil import pathsync, read_json
-from sim.launcher import free_port
-from sim.metrics import spread
-from sim.recording import read_recording
+from sim.fleet.launcher import free_port
+from sim.results.metrics import spread
+from sim.results.recording import read_recording
 
 PAPER = "scenarios/paper.toml"
 NOMINAL = {"r1": 1.0, "r2": 2.0, "r3": 3.0, "r4": 4.0}

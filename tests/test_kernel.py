@@ -1,4 +1,4 @@
-"""The compiled fleet kernel (sim/kernel.py) against the numpy path: same laws, same trajectory.
+"""The compiled fleet kernel (sim/engine/kernel.py) against the numpy path: same laws, same trajectory.
 
 Both run the one source of the laws (agent/*.py): numpy over the fleet's arrays, numba
 robot by robot on floats.  They may differ only by round-off (libm versus numpy's SIMD
@@ -17,9 +17,9 @@ import pytest
 pytest.importorskip("numba")
 
 from agent.jit import laws_digest  # noqa: E402
-from sim.fleet import simulate, use_kernel  # noqa: E402
+from sim.engine.ideal import simulate, use_kernel  # noqa: E402
 from sim.scenario import load_scenario_dict  # noqa: E402
-from sim.timeseries import COLUMNS  # noqa: E402
+from sim.results.timeseries import COLUMNS  # noqa: E402
 
 PATHS = [
     {"kind": "circle", "center": [0.0, 0.0], "radius_m": 10.0, "start_angle_rad": -math.pi / 2},
@@ -105,7 +105,7 @@ def test_records_and_progress_match(every):
 
 
 def test_parallel_and_serial_kernels_agree_exactly():
-    from sim.kernel import FleetKernel, fleet_arrays
+    from sim.engine.kernel import FleetKernel, fleet_arrays
 
     sc = mixed_fleet(40, 1.0)
     out = []

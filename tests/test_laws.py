@@ -21,7 +21,7 @@ from agent.frenet import frenet_rates, pose_from_frenet
 from agent.pathfollowing import Gains, path_following
 from agent.paths import Circle, Line, PathSet, SineCurvature
 from agent.rk4 import rk4_step
-from sim.fleet import simulate
+from sim.engine.ideal import simulate
 from sim.scenario import load_scenario
 
 PAPER = "scenarios/paper.toml"

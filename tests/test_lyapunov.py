@@ -12,8 +12,8 @@ from agent.closedloop import Coordination, evaluate
 from agent.frenet import pose_from_frenet
 from agent.pathfollowing import path_following
 from agent.paths import Circle, Line, PathSet, SineCurvature
-from sim.fleet import simulate
-from sim.metrics import spread
+from sim.engine.ideal import simulate
+from sim.results.metrics import spread
 from sim.scenario import load_scenario, load_scenario_dict
 
 PAPER = "scenarios/paper.toml"

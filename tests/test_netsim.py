@@ -1,4 +1,4 @@
-"""The networked simulator (sim/network.py, sim/netsim.py): RobotNodes over a faulty simulated network.
+"""The networked simulator (sim/engine/network.py, sim/engine/netsim.py): RobotNodes over a faulty simulated network.
 
 Each experiment runs the paper's four robots (ring r1-r2-r3-r4-r1, lambda = radius,
 nominal speeds lambda_i * va_hat = 1, 2, 3, 4 m/s) in virtual time; one run of 60-120
@@ -19,8 +19,9 @@ import pytest
 
 from agent.faults import (AgentSettings, Cut, Delay, Duplicate, FaultSchedule, GilbertElliott, Links, Loss,
                           Reorder, Window, parse_link)
-from sim.metrics import spread
-from sim.netsim import load_fault_scenario, run_netsim, simulate_network
+from sim.results.metrics import spread
+from sim.engine.netsim import load_fault_scenario, simulate_network
+from sim.runs import run_netsim
 from sim.scenario import load_scenario
 from topology.fields import InputError
 
@@ -66,7 +67,7 @@ def with_agent(sched: FaultSchedule, **changes) -> FaultSchedule:
 def test_without_faults_it_converges_like_the_ideal_fleet(paper):
     ts = simulate_network(paper, duration_s=60.0).timeseries
     k = at(ts, 60.0)
-    # measured: spread 1.5e-5 (the ideal sim.fleet: 1.5e-5); speeds within 0.011 of nominal, the
+    # measured: spread 1.5e-5 (the ideal sim.engine.ideal: 1.5e-5); speeds within 0.011 of nominal, the
     # residue of one tick of transport latency (the ideal fleet couples the robots exactly)
     assert spread(ts)[k] < 1e-4
     assert max(abs(e) for e in speed_errors(ts, k, ts.robots).values()) < SPEED_TOL

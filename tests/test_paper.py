@@ -10,8 +10,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from sim.report import FIGURES
-from sim.timeseries import Timeseries
+from sim.results.report import FIGURES
+from sim.results.timeseries import Timeseries
 
 REPO = Path(__file__).resolve().parent.parent
 

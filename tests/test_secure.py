@@ -24,9 +24,9 @@ import zenoh
 from agent.messages import SMessage, alive_key, epoch_key, s_key, telemetry_key
 from agent.zconfig import EXTRA_ENV, ExtraConfigError, env_extra, zenoh_config
 from fleetutil import children_of, pathsync, read_json
-from sim.launcher import FleetOptions, free_port, run_fleet
+from sim.fleet.launcher import FleetOptions, free_port, run_fleet
 from sim.scenario import load_scenario
-from sim.secure import (CA_FILE, MONITOR, PEER_MODE_MESSAGE, RECORDER, ROUTER, PeerModeError, SecretsDir,
+from sim.fleet.secure import (CA_FILE, MONITOR, PEER_MODE_MESSAGE, RECORDER, ROUTER, PeerModeError, SecretsDir,
                         access_control, plan, robot_user)
 from test_fleet import PAPER, check_paper_convergence
 
@@ -318,7 +318,7 @@ def test_the_secure_fleet_converges_and_keeps_its_secrets_out_of_the_run(procs, 
 def test_without_openssl_secure_says_so_and_leaves_nothing(tmp_path, monkeypatch):
     import tempfile
 
-    from sim.secure import SecureError
+    from sim.fleet.secure import SecureError
 
     monkeypatch.setattr(tempfile, "tempdir", str(tmp_path))
     monkeypatch.setenv("PATH", str(tmp_path / "empty"))

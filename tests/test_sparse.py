@@ -9,7 +9,7 @@ import pytest
 import scipy.sparse as sp
 
 from agent.coordination import coordination_state
-from sim.fleet import simulate
+from sim.engine.ideal import simulate
 from sim.scenario import load_scenario_dict
 
 N = 10_000

@@ -15,9 +15,9 @@ from pathlib import Path
 import pytest
 
 from agent.faults import FaultSchedule
-from sim.fleet import simulate
-from sim.metrics import spread
-from sim.netsim import simulate_network
+from sim.engine.ideal import simulate
+from sim.results.metrics import spread
+from sim.engine.netsim import simulate_network
 from sim.scenario import load_scenario
 from sim.sweep import Progress, expand, grid_points, parse_param, parse_path, point_data, prepare, run_sweep
 from topology.fields import InputError

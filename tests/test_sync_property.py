@@ -9,8 +9,8 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from sim.fleet import simulate
-from sim.metrics import spread
+from sim.engine.ideal import simulate
+from sim.results.metrics import spread
 from sim.scenario import load_scenario_dict
 
 GAINS = {"k0": 1.0, "epsilon": 2.0, "k1": 3.0, "k2": 3.0, "k3": 3.0, "k4": 2.0}  # as in scenarios/paper.toml

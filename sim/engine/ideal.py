@@ -8,7 +8,7 @@ calls.  With an ideal network, every robot sees its neighbours' current s at
 every RK4 stage: the coupled closed loop is integrated exactly as the paper
 writes it.
 
-With numba installed, large fleets run in the compiled kernel of sim/kernel.py
+With numba installed, large fleets run in the compiled kernel of sim/engine/kernel.py
 instead: the same law functions, compiled from the same source, called robot by
 robot (on both cores) with no numpy temporaries.  It agrees with the numpy path
 to round-off (tests/test_kernel.py); which path ran is in the run's meta.json.
@@ -29,7 +29,7 @@ from agent.frenet import wrap_angle
 from agent.rk4 import rk4_step
 from agent.speed import outside_limits
 from sim.scenario import Scenario
-from sim.timeseries import COLUMNS, Timeseries
+from sim.results.timeseries import COLUMNS, Timeseries
 
 
 @dataclass
@@ -52,7 +52,7 @@ def use_kernel(n_robots: int, accelerate: bool | None = None) -> bool:
     if not accelerate:
         return False
     try:
-        import sim.kernel  # noqa: F401
+        import sim.engine.kernel  # noqa: F401
     except ImportError:
         return False
     return True
@@ -94,7 +94,7 @@ def simulate(sc: Scenario, *, duration_s: float | None = None, record_every: int
     k = 0
     progress_every = max(1, steps // 100)
     if use_kernel(len(sc.robots), accelerate):
-        from sim.kernel import FleetKernel, fleet_arrays
+        from sim.engine.kernel import FleetKernel, fleet_arrays
 
         kern = FleetKernel(fleet_arrays(paths, A, deg, coord, gains, vmin, vmax), dt)
         y = np.array(y, dtype=np.float64, order="C")

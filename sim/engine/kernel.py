@@ -8,7 +8,7 @@ the path's own `frame_many` on a float s; the RK4 stages and combination are
 with `prange`), the neighbour sums of eq. (13) as a CSR row walk in the order
 scipy's `A @ gamma` sums them, and the dispatch from a robot to its kind of path.
 
-Import it only when numba is installed (`available()` says); sim.fleet falls
+Import it only when numba is installed (`available()` says); sim.engine.ideal falls
 back to the numpy path otherwise.
 """
 
@@ -23,7 +23,7 @@ from agent.jit import cache_dir, compile_laws
 
 numba = compile_laws()
 if numba is None:  # pragma: no cover - numba is a dependency
-    raise ImportError("sim.kernel needs numba")
+    raise ImportError("sim.engine.kernel needs numba")
 
 from agent.closedloop import Coordination, closed_loop  # noqa: E402
 from agent.coordination import coordination_state  # noqa: E402

@@ -9,7 +9,7 @@ import numpy as np
 
 from agent.paths import PathSet
 from sim.scenario import load_scenario
-from sim.timeseries import Timeseries
+from sim.results.timeseries import Timeseries
 from topology.fields import InputError, Problem
 
 FIGURES = ("fig3_trajectories.png", "fig4_speeds.png", "fig5_path_parameter_errors.png",

@@ -8,7 +8,8 @@ from typing import Any
 import numpy as np
 
 from agent.speed import outside_limits
-from sim.timeseries import Timeseries
+from sim.results.timeseries import Timeseries
+from sim.scenario import Scenario
 
 THRESHOLDS = (1e-3, 1e-2)
 
@@ -59,3 +60,9 @@ def compute_metrics(ts: Timeseries, *, vmin: float, vmax: float, nominal_speed: 
         "vd_min_mps": _num(float(np.nanmin(vd))),
         "vd_max_mps": _num(float(np.nanmax(vd))),
     }
+
+
+def scenario_metrics(sc: Scenario, ts: Timeseries, vd_out_of_range: int | None = None) -> dict[str, Any]:
+    """`compute_metrics` with the scenario's speed limits and nominal speeds."""
+    return compute_metrics(ts, vmin=sc.speed.vmin_mps, vmax=sc.speed.vmax_mps, nominal_speed=sc.nominal_speeds(),
+                           vd_out_of_range=vd_out_of_range)

@@ -19,7 +19,7 @@ from mcap.exceptions import McapError
 from mcap.records import Channel, DataEnd, Footer, Message
 from mcap.stream_reader import StreamReader
 
-from sim.timeseries import COLUMNS, Timeseries
+from sim.results.timeseries import COLUMNS, Timeseries
 
 try:
     from zstandard import ZstdError

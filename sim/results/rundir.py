@@ -24,7 +24,7 @@ from typing import Any, Iterable
 import tomli_w
 
 from sim.scenario import Scenario
-from sim.timeseries import Timeseries
+from sim.results.timeseries import Timeseries
 from topology.fields import InputError, Problem
 
 INCOMPLETE = "INCOMPLETE"

@@ -45,13 +45,13 @@ from agent.faultylink import schedule_of
 from agent.messages import epoch_key, events_key, robot_of_key
 from agent.process import PARENT_ENV
 from agent.zconfig import zenoh_config
-from sim import rundir
-from sim.fleet import simulate
-from sim.metrics import compute_metrics, spread
-from sim.recording import read_recording
-from sim.runs import nominal_speeds
+from sim.results import rundir
+from sim.engine.ideal import simulate
+from sim.results.metrics import spread
+from sim.results.recording import read_recording
+from sim.results.metrics import scenario_metrics
 from sim.scenario import Scenario, load_scenario
-from sim.secure import MONITOR, SecretsDir, refuse_peer_mode, user_of
+from sim.fleet.secure import MONITOR, SecretsDir, refuse_peer_mode, user_of
 
 
 RESTART_LEAD_S = 1.5  # wall seconds: a restarted robot's process starts this much ahead (Python, Zenoh)
@@ -81,7 +81,7 @@ class FleetOptions:
     publish_rate_hz: float | None = None  # None: the agents' default
     compensate_delay: bool = False
     stagger: bool = False  # robot i of N ticks at n dt + (i / N) dt / 2: not all at once
-    secure: bool = False  # per-process credentials, the router's access control and TLS (sim.secure)
+    secure: bool = False  # per-process credentials, the router's access control and TLS (sim.fleet.secure)
 
 
 @dataclass
@@ -507,8 +507,7 @@ def fleet_metrics(sc: Scenario, rec, ts) -> dict[str, Any]:
     vd_count = sum(int(p["vd_out_of_range"] or 0) for p in per_robot.values())
     if ts.t.size == 0:
         return {"kind": "fleet", "robots": per_robot, "error": "no telemetry was recorded"}
-    m = compute_metrics(ts, vmin=sc.speed.vmin_mps, vmax=sc.speed.vmax_mps, nominal_speed=nominal_speeds(sc),
-                        vd_out_of_range=vd_count)
+    m = scenario_metrics(sc, ts, vd_count)
     # telemetry lost on the way (dropped under congestion): holes between a robot's first and last sample
     missing = {}
     for i, r in enumerate(ts.robots):

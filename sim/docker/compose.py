@@ -3,7 +3,7 @@
 One image (docker/Dockerfile) plays every part:
 
     router     a Zenoh router (`pathsync router`), listening on the fleet network only
-    recorder   `pathsync record-run` (sim.composerun): waits for every robot's liveliness
+    recorder   `pathsync record-run` (sim.docker.conductor): waits for every robot's liveliness
                token, announces the one start epoch, records the fleet and writes the run
                directory (recording.mcap, timeseries.csv, events.csv, metrics.json, meta.json)
                to a folder of the host bind-mounted at /runs
@@ -13,7 +13,7 @@ One image (docker/Dockerfile) plays every part:
 Every endpoint is explicit and names a service (multicast scouting does not cross container
 networks, and it is off anyway: agent.zconfig); clients retry until the router answers.
 Every service has `init: true` (signals reach Python, so `down` does not wait 10 s per
-container), a healthcheck (sim.health: a socket listening, or linked to the router) and
+container), a healthcheck (sim.docker.health: a socket listening, or linked to the router) and
 `pull_policy: never` (the image is built here, from wheels: see docker/README.md).  The
 services share one network that compose creates, internal (no route out), on one pinned
 subnet.  The resolved scenario (defaults filled in, topology embedded) travels inside the
@@ -22,7 +22,7 @@ compose file as a config, so the file is all a fleet needs besides the image.
 Two values are left to the environment of `docker compose up`: PATHSYNC_TIME_SCALE (real
 time x K, default ComposeOptions.time_scale) and PATHSYNC_BASE_IMAGE (the image's base,
 default python:3.11-slim).  Node faults of the scenario (crash, pause, restart) are applied
-from the host by `pathsync compose-faults` (sim.hostfaults), never from a container; link
+from the host by `pathsync compose-faults` (sim.docker.hostfaults), never from a container; link
 faults apply in the agents, from the scenario's [faults] table, as in every fleet.
 
 The YAML is written here (a few lines, deterministic), not by a library: strings that could
@@ -42,6 +42,7 @@ from typing import Any
 
 import tomli_w
 
+from sim.args import positive
 from sim.scenario import Scenario
 from topology.fields import InputError, Problem
 
@@ -74,7 +75,7 @@ class ComposeOptions:
     client_healthcheck_interval_s: float = 10.0  # the others' (each check is a process exec'd in the
     #                                              container: not free on a small machine)
     extra_agent_args: tuple[str, ...] = field(default_factory=tuple)
-    secure: bool = False  # credentials, access control and TLS (sim.composesecure)
+    secure: bool = False  # credentials, access control and TLS (sim.docker.secrets)
     secrets_dir: str | None = None  # with secure: the host folder of the secrets (relative to the working directory)
 
 
@@ -131,7 +132,7 @@ def compose_spec(sc: Scenario, opts: ComposeOptions = ComposeOptions(), out_dir:
 
     def health(check: str) -> dict[str, Any]:
         every = opts.healthcheck_interval_s if check == "listening" else opts.client_healthcheck_interval_s
-        return {"test": ["CMD", "python", "-m", "sim.health", check, port], "interval": _seconds(every),
+        return {"test": ["CMD", "python", "-m", "sim.docker.health", check, port], "interval": _seconds(every),
                 "timeout": "5s", "retries": 30, "start_period": "60s"}
 
     def base(command: list[str], check: str) -> dict[str, Any]:
@@ -159,7 +160,7 @@ def compose_spec(sc: Scenario, opts: ComposeOptions = ComposeOptions(), out_dir:
     spec = {"name": project_name(sc, opts), "services": services,
             "configs": {"scenario": {"content": scenario_text(sc)}}}
     if opts.secure:
-        from sim.composesecure import secure_services, top_level_secrets
+        from sim.docker.secrets import secure_services, top_level_secrets
 
         secure_services(sc, services)
         spec["secrets"] = top_level_secrets(sc, _rel(opts.secrets_dir or "", out_dir))
@@ -283,9 +284,9 @@ def _display_path(path: str) -> str:
 
 
 def cmd_compose(args: argparse.Namespace) -> int:
-    from sim.composesecure import check_secrets_dir, default_secrets_dir, write_secrets
+    from sim.docker.secrets import check_secrets_dir, default_secrets_dir, write_secrets
     from sim.scenario import load_scenario
-    from sim.secure import SecureError
+    from sim.fleet.secure import SecureError
 
     if args.secrets and not args.secure:
         raise _problem("pathsync compose", "", "--secrets DIR goes with --secure")
@@ -335,17 +336,11 @@ def cmd_compose(args: argparse.Namespace) -> int:
     return 0
 
 
-def _positive(text: str) -> float:
-    from sim.cli import _positive as positive
-
-    return positive(text)
-
-
-def add_subcommands(sub: Any) -> None:
+def add_subcommand(sub: Any) -> None:
     c = sub.add_parser("compose", help="write a docker-compose file for the scenario's fleet")
     c.add_argument("scenario")
     c.add_argument("-o", "--output", metavar="FILE", help="write here (default: standard output)")
-    c.add_argument("--time-scale", type=_positive, default=1.0, metavar="K",
+    c.add_argument("--time-scale", type=positive, default=1.0, metavar="K",
                    help=f"the default of ${TIME_SCALE_VAR} (real time x K)")
     c.add_argument("--subnet", default=SUBNET, help=f"the fleet network (default {SUBNET})")
     c.add_argument("--runs-dir", default="runs", metavar="DIR", help="host folder for run directories (default runs)")
@@ -359,8 +354,3 @@ def add_subcommands(sub: Any) -> None:
     c.add_argument("--secrets", metavar="DIR", help="with --secure: the folder for the secrets "
                                                     "(default: secrets/FLEET/ beside -o FILE; must be git-ignored)")
     c.set_defaults(func=cmd_compose)
-
-    from sim.composerun import add_subcommand as add_record_run
-    add_record_run(sub)
-    from sim.hostfaults import add_subcommand as add_host_faults
-    add_host_faults(sub)

@@ -2,19 +2,19 @@
 
 A compose fleet has no launcher, so its recorder service does the launcher's other jobs:
 
-1. it starts `pathsync record` (sim.recorder) as a child, recording everything to
+1. it starts `pathsync record` (sim.fleet.recorder) as a child, recording everything to
    DIR/recording.mcap, and waits until it is subscribed;
 2. it waits until every robot's liveliness token is up, then announces one start epoch
    (now + EPOCH_LEAD_S) on pathsync/<fleet>/epoch, as `pathsync up` does, and again every
    ANNOUNCE_S for robots that start later (a container started again after a crash); it also
-   writes the epoch to DIR/epoch.json, for the host's fault helper (sim.hostfaults);
+   writes the epoch to DIR/epoch.json, for the host's fault helper (sim.docker.hostfaults);
 3. when the scenario's duration is over (at real time x K) and the robots have stopped, it
    stops the recorder and writes the run directory as `pathsync up` does: timeseries.csv,
    events.csv (with the node faults the host applied, from DIR/node_faults.jsonl),
    metrics.json, meta.json; then it puts on pathsync/<fleet>/done, on which the router
    exits, so that `docker compose up` returns by itself.
 
-With `pathsync compose --secure` (sim.composesecure) this one container plays two processes of
+With `pathsync compose --secure` (sim.docker.secrets) this one container plays two processes of
 `pathsync up --secure`: its own sessions log in as the monitor ($PATHSYNC_ZENOH_EXTRA), the
 `pathsync record` child as the recorder (--recorder-extra names its file, which becomes the
 child's $PATHSYNC_ZENOH_EXTRA); the router's ACL lets the monitor put the done key.
@@ -40,7 +40,9 @@ import msgpack
 from agent.messages import epoch_key, robot_of_key
 from agent.process import PARENT_ENV
 from agent.zconfig import EXTRA_ENV, zenoh_config
-from sim import rundir
+from sim.args import positive
+from sim.results import rundir
+from sim.results.summary import summary_line
 from sim.scenario import Scenario, load_scenario
 
 EPOCH_LEAD_S = 0.5  # wall seconds between the announcement and the epoch
@@ -63,7 +65,7 @@ def done_key(fleet: str) -> str:
 
 
 def read_host_faults(d: Path) -> list[tuple[float, str, str, str]]:
-    """The node faults the host applied (sim.hostfaults), one JSON object a line."""
+    """The node faults the host applied (sim.docker.hostfaults), one JSON object a line."""
     events = []
     try:
         lines = (d / HOST_FAULTS_FILE).read_text().splitlines()
@@ -192,9 +194,9 @@ class Conductor:
 
 
 def finalize(sc: Scenario, d: Path, launch: dict[str, Any], started_unix: float) -> dict[str, Any]:
-    """The run directory from the recording, as `pathsync up` writes it (sim.launcher.run_fleet)."""
-    from sim.launcher import compare_with_sim, fleet_metrics
-    from sim.recording import read_recording
+    """The run directory from the recording, as `pathsync up` writes it (sim.fleet.launcher.run_fleet)."""
+    from sim.fleet.launcher import compare_with_sim, fleet_metrics
+    from sim.results.recording import read_recording
 
     rec = read_recording(d / "recording.mcap")
     ts = rec.timeseries(sc.robot_ids)
@@ -263,10 +265,7 @@ def run_record_run(scenario: str, out: str, connect: list[str], time_scale: floa
     if not error:
         rundir.finish(d)
     give_to_owner(d)
-    sp = metrics.get("final_spread")
-    speeds = metrics.get("final_speed_mps") or {}
-    print(f"record-run: wrote {d}: final spread {sp if sp is None else format(sp, '.3g')}, speeds "
-          + ", ".join(f"{r}={v:.4f}" for r, v in speeds.items() if v is not None), flush=True)
+    print(f"record-run: {summary_line(d, metrics)}", flush=True)
     with zenoh.open(zenoh_config("client", connect=connect, connect_retry=True)) as session:
         for _ in range(3):  # the router exits: the fleet is over (said thrice: a put just before a close
             session.put(done_key(sc.fleet), b"done")  # can be lost)
@@ -275,14 +274,12 @@ def run_record_run(scenario: str, out: str, connect: list[str], time_scale: floa
 
 
 def add_subcommand(sub: Any) -> None:
-    from sim.cli import _positive
-
     r = sub.add_parser("record-run", help="a compose fleet's recorder: epoch, recording, run directory")
     r.add_argument("scenario")
     r.add_argument("--connect", action="append", required=True, metavar="ENDPOINT", help="the router")
     r.add_argument("--out", required=True, help="run directory to write")
-    r.add_argument("--time-scale", type=_positive, default=1.0, metavar="K", help="the agents' time scale")
-    r.add_argument("--duration", type=_positive, help="simulated seconds (default: the scenario's)")
+    r.add_argument("--time-scale", type=positive, default=1.0, metavar="K", help="the agents' time scale")
+    r.add_argument("--duration", type=positive, help="simulated seconds (default: the scenario's)")
     r.add_argument("--recorder-extra", metavar="FILE", help="the $PATHSYNC_ZENOH_EXTRA of the `pathsync record` "
                    "child (--secure: its own credentials; this process's are in its own $PATHSYNC_ZENOH_EXTRA)")
     r.set_defaults(func=lambda a: run_record_run(a.scenario, a.out, a.connect, a.time_scale, a.duration,

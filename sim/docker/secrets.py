@@ -1,6 +1,6 @@
 """`pathsync compose SCENARIO --secure`: the compose fleet with `pathsync up --secure`'s protections.
 
-The same plan as `pathsync up --secure` (sim.secure): per-process usrpwd credentials, the
+The same plan as `pathsync up --secure` (sim.fleet.secure): per-process usrpwd credentials, the
 router's access control (default deny, one policy per process) and TLS, with a certificate
 valid for the router's service name, `router`.  What differs is where the secrets live:
 
@@ -36,7 +36,7 @@ from typing import Any
 
 from agent.zconfig import EXTRA_ENV
 from sim.scenario import Scenario
-from sim.secure import (CA_FILE, DICTIONARY_FILE, MONITOR, RECORDER, ROUTER, SERVER_CERT_FILE, SERVER_KEY_FILE,
+from sim.fleet.secure import (CA_FILE, DICTIONARY_FILE, MONITOR, RECORDER, ROUTER, SERVER_CERT_FILE, SERVER_KEY_FILE,
                         _write_private, make_certificates, plan, robot_user)
 from topology.fields import InputError, Problem
 
@@ -67,7 +67,7 @@ def in_container(name: str) -> str:
 
 
 def secure_services(sc: Scenario, services: dict[str, Any]) -> None:
-    """Give each service (of sim.compose.compose_spec) its secrets and its $PATHSYNC_ZENOH_EXTRA, in place."""
+    """Give each service (of sim.docker.compose.compose_spec) its secrets and its $PATHSYNC_ZENOH_EXTRA, in place."""
     own = service_secrets(sc)
     for name, svc in services.items():
         svc["environment"] = {EXTRA_ENV: in_container(own[name][0])}

@@ -3,7 +3,7 @@
 The node faults of the scenario's [faults] table (agent.faults) happen to containers, done
 by the host's docker client, never from inside the fleet (no container gets the Docker
 socket).  Each at wall time epoch + t / K, the epoch and K read from DIR/epoch.json as the
-recorder wrote them (sim.composerun):
+recorder wrote them (sim.docker.conductor):
 
     crash     docker kill (SIGKILL) of the robot's container
     pause     docker pause (the cgroup freezer), and at the window's end docker unpause, then
@@ -30,7 +30,8 @@ from pathlib import Path
 from typing import Any, Sequence
 
 from agent.faults import NodeChange
-from sim.composerun import EPOCH_FILE, HOST_FAULTS_FILE
+from sim.docker.conductor import EPOCH_FILE, HOST_FAULTS_FILE
+from sim.args import robot_at
 from topology.fields import InputError, Problem
 
 
@@ -117,17 +118,6 @@ def run_host_faults(sc, compose_file: str, run_dir: str, *, project: str | None 
     return 0
 
 
-def _crash(text: str) -> tuple[str, float]:
-    robot, sep, t = text.partition("=")
-    try:
-        at = float(t)
-    except ValueError:
-        at = -1.0
-    if not sep or not at >= 0:
-        raise argparse.ArgumentTypeError(f"expected ROBOT=SECONDS, got {text!r}")
-    return robot, at
-
-
 def cmd_compose_faults(args: argparse.Namespace) -> int:
     from sim.scenario import load_scenario
 
@@ -151,7 +141,7 @@ def add_subcommand(sub: Any) -> None:
     f.add_argument("-f", "--file", required=True, metavar="COMPOSE", help="the fleet's compose file")
     f.add_argument("--run-dir", required=True, help="the run directory the fleet's recorder writes")
     f.add_argument("-p", "--project", help="compose project name (default: the file's)")
-    f.add_argument("--crash", type=_crash, action="append", metavar="ROBOT=SECONDS", help="crash this robot too")
+    f.add_argument("--crash", type=robot_at, action="append", metavar="ROBOT=SECONDS", help="crash this robot too")
     f.add_argument("--since", type=float, metavar="UNIX", help="ignore an epoch older than this (default: 10 s "
                    "before now)")
     f.add_argument("--timeout", type=float, default=300.0, help="wall seconds to wait for the epoch")

@@ -1,8 +1,8 @@
 """The networked fleet simulator: one RobotNode per robot, messages through a faulty simulated network.
 
-Unlike `sim.fleet` (the ideal, vectorised integration of the coupled closed
+Unlike `sim.engine.ideal` (the ideal, vectorised integration of the coupled closed
 loop), every robot here is the very `agent.node.RobotNode` the robot process
-runs, on a `sim.network.SimTransport` in place of Zenoh.  All robots advance in
+runs, on a `sim.engine.network.SimTransport` in place of Zenoh.  All robots advance in
 lockstep virtual time: at tick n (t = n dt) the network advances to t, node
 faults due by t are applied, every running robot polls its transport, then
 every running robot steps (publishing s(t) and integrating [t, t + dt]).
@@ -23,16 +23,12 @@ nothing of its neighbours until they are heard again.
 
 from __future__ import annotations
 
-import argparse
 import os
-import time
-from collections import Counter
 from dataclasses import dataclass
 from pathlib import Path as FsPath
-from typing import Any, Callable
+from typing import Callable
 
 import numpy as np
-import tomli_w
 
 from agent.closedloop import PSI, S, V, R, X, Y
 from agent.faults import FaultSchedule, NodeChange, parse_faults
@@ -40,11 +36,9 @@ from agent.frenet import wrap_angle
 from agent.messages import Drop
 from agent.node import NodeOptions, RobotNode
 from agent.speed import outside_limits
-from sim import rundir
-from sim.metrics import compute_metrics
-from sim.network import Event, SimNetwork
+from sim.engine.network import Event, SimNetwork
 from sim.scenario import Scenario, parse_scenario
-from sim.timeseries import COLUMNS, Timeseries
+from sim.results.timeseries import COLUMNS, Timeseries
 from topology.fields import Errors, Table, read_toml
 
 
@@ -201,57 +195,3 @@ def simulate_network(sc: Scenario, schedule: FaultSchedule | None = None, *, see
                      progress: Callable[[float], None] | None = None) -> NetSimResult:
     """Run the fleet of RobotNodes through the simulated network under `schedule` (none: no faults)."""
     return NetSim(sc, schedule or FaultSchedule(), seed=seed, options=options).run(duration_s, progress=progress)
-
-
-# -- the run directory -------------------------------------------------------------------------
-def nominal_speeds(sc: Scenario) -> dict[str, float]:
-    return {r.id: r.lam * sc.speed.va_hat for r in sc.robots}
-
-
-def run_netsim(sc: Scenario, schedule: FaultSchedule, out: str | os.PathLike[str], *, seed: int | None = None,
-               duration_s: float | None = None,
-               progress: Callable[[float], None] | None = None) -> tuple[FsPath, dict[str, Any]]:
-    """Simulate, then write the run directory exactly as `pathsync sim` does (plus the events)."""
-    t0 = time.time()
-    seed = sc.seed if seed is None else seed
-    sc = sc.replace(seed=seed, **({} if duration_s is None else {"duration_s": duration_s}))
-    d = rundir.begin(out)
-    resolved = sc.to_dict()
-    if schedule.raw:
-        resolved["faults"] = schedule.raw
-    (d / "scenario.toml").write_text(tomli_w.dumps(resolved))
-    res = simulate_network(sc, schedule, progress=progress)
-    rundir.write_timeseries(d, res.timeseries)
-    rundir.write_events(d, res.events)
-    metrics = compute_metrics(res.timeseries, vmin=sc.speed.vmin_mps, vmax=sc.speed.vmax_mps,
-                              nominal_speed=nominal_speeds(sc), vd_out_of_range=res.vd_out_of_range)
-    metrics["kind"] = "netsim"
-    metrics["events"] = dict(sorted(Counter(e[1] for e in res.events).items()))
-    metrics["final_status"] = res.status
-    # what each robot counted, as a fleet run's metrics.json has it (from the robots' telemetry)
-    metrics["robots"] = {r: {"ticks": n.count.ticks, "published": n.count.published, "rx": dict(sorted(n.count.rx.items())),
-                             "drops": dict(sorted(n.count.drops.items()))} for r, n in res.nodes.items()}
-    rundir.write_json(d / "metrics.json", metrics)
-    rundir.write_json(d / "meta.json", rundir.meta(sc, kind="netsim", steps=res.steps, started_unix=t0,
-                                                   wall_time_s=time.time() - t0))
-    rundir.finish(d)
-    return d, metrics
-
-
-def add_subcommand(sub: Any) -> None:
-    """`pathsync netsim SCENARIO --out DIR [--seed N] [--duration S]`."""
-    s = sub.add_parser("netsim", help="run the fleet of robot nodes through a simulated faulty network")
-    s.add_argument("scenario")
-    s.add_argument("--out", required=True, help="run directory to write")
-    s.add_argument("--duration", type=float, help="simulated seconds (default: the scenario's)")
-    s.add_argument("--seed", type=int, help="root seed (default: the scenario's)")
-    s.set_defaults(func=cmd_netsim)
-
-
-def cmd_netsim(args: argparse.Namespace) -> int:
-    sc, sched = load_fault_scenario(args.scenario)
-    d, m = run_netsim(sc, sched, args.out, seed=args.seed, duration_s=args.duration)
-    sp = m["final_spread"]
-    print(f"wrote {d}: final spread {sp if sp is None else format(sp, '.3g')}, speeds "
-          + ", ".join(f"{r}={v:.4f}" for r, v in m["final_speed_mps"].items() if v is not None))
-    return 0

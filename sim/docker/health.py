@@ -1,7 +1,7 @@
 """Container healthchecks that cost next to nothing: read this network namespace's TCP table.
 
-    python -m sim.health listening 7447   # healthy: a socket listens on port 7447 (the router)
-    python -m sim.health connected 7447   # healthy: a connection to port 7447 is established
+    python -m sim.docker.health listening 7447   # healthy: a socket listens on port 7447 (the router)
+    python -m sim.docker.health connected 7447   # healthy: a connection to port 7447 is established
                                           #   (an agent or the recorder linked to its router)
 
 It imports neither Zenoh nor numpy (a healthcheck runs every few seconds in every container of a
@@ -44,7 +44,7 @@ def healthy(check: str, port: int, rows: list[tuple[int, int, str]]) -> bool:
 def main(argv: Sequence[str] | None = None) -> int:
     args = list(sys.argv[1:] if argv is None else argv)
     if len(args) != 2 or args[0] not in ("listening", "connected") or not args[1].isdigit():
-        print("usage: python -m sim.health listening|connected PORT", file=sys.stderr)
+        print("usage: python -m sim.docker.health listening|connected PORT", file=sys.stderr)
         return 2
     check, port = args[0], int(args[1])
     rows: list[tuple[int, int, str]] = []

@@ -1,0 +1,206 @@
+"""Reading a scenario file (TOML) into one `Scenario`.
+
+Every field is validated at load; problems come back together as one `InputError`, one line
+each: 'FILE: FIELD: what is wrong'.
+"""
+
+from __future__ import annotations
+
+import difflib
+import math
+import os
+import re
+from pathlib import Path as FsPath
+from typing import Any
+
+from agent.pathfollowing import Gains
+from sim.scenario.model import Initial, RobotSpec, Scenario, SpeedProfile, check_run
+from sim.scenario.paths import parse_path
+from topology.fields import Errors, InputError, Table, describe, key_text, read_toml, short_repr
+from topology.graph import Topology
+from topology.load import parse_topology
+
+FLEET_NAME = re.compile(r"[A-Za-z0-9_-]{1,64}")
+RANGE_TOL = 1e-9  # vd's range may touch [vmin, vmax]
+MAX_HINT_ROBOTS = 1000  # 'did you mean' among the topology's robots only for fleets up to this size
+
+FRENET_KEYS = ("x1", "y1", "psi1_rad")
+POSE_KEYS = ("x", "y", "psi_rad")
+
+
+def _initial(t: Table) -> Initial:
+    s0 = t.number("s0", 0.0)
+    has_frenet = any(t.has(k) for k in FRENET_KEYS)
+    has_pose = any(t.has(k) for k in POSE_KEYS)
+    if has_frenet and has_pose:
+        t.errors.add(t.where, "give either Frenet errors (x1, y1, psi1_rad) or a pose (x, y, psi_rad), not both")
+    t.used.update(POSE_KEYS + FRENET_KEYS)  # the keys of the frame not read are absent: all are known
+    keys, frame = (POSE_KEYS, "pose") if has_pose and not has_frenet else (FRENET_KEYS, "frenet")
+    a, b, c = (t.number(k, 0.0) for k in keys)
+    v = t.number("v_mps", 0.0)
+    r = t.number("r_radps", 0.0)
+    t.finish()
+    return Initial(s0, frame, a, b, c, v, r)
+
+
+def _merge(defaults: dict[str, Any], own: dict[str, Any]) -> dict[str, Any]:
+    out = dict(defaults)
+    out.update(own)
+    return out
+
+
+def _names(ids: list[str], limit: int = 8) -> str:
+    shown = ", ".join(short_repr(r) for r in ids[:limit])
+    return shown + (f", ... ({len(ids)} in all)" if len(ids) > limit else "")
+
+
+def parse_scenario(data: Any, name: str, base_dir: FsPath, errors: Errors, *, default_name: str = "scenario") -> Scenario | None:
+    n0 = errors.count
+    top = Table(data, "", errors)
+    if not top.ok:
+        return None
+    sc_name = top.string("name", default_name)
+    fleet = top.string("fleet", sc_name if FLEET_NAME.fullmatch(sc_name) else "fleet")
+    if top.has("fleet") and isinstance(top.data["fleet"], str) and not FLEET_NAME.fullmatch(fleet):
+        errors.add("fleet", f"fleet name {short_repr(fleet)} must be 1-64 letters, digits, '_' or '-' "
+                   "(it is a Zenoh key segment)")
+    seed = top.integer("seed", 0, minimum=0)
+    duration = top.number("duration_s", positive=True)
+    dt = top.number("dt_s", positive=True)
+    rate = top.number("record_rate_hz", 10.0, positive=True)
+    allow_disc = top.boolean("allow_disconnected", False)
+    check_run(errors, duration, dt, rate)
+
+    # topology: a table embedded here, or a file named relative to this scenario
+    topology: Topology | None = None
+    traw = top.raw("topology")
+    if isinstance(traw, str):
+        tpath = base_dir / traw
+        terrs = Errors(os.fspath(tpath))
+        try:
+            topology = parse_topology(Table(read_toml(tpath), "", terrs), allow_disconnected=allow_disc)
+            terrs.raise_if_any()
+        except InputError as exc:
+            errors.extend(exc.problems)
+            errors.add("topology", f"topology file {short_repr(traw, 200)} is not valid")
+            topology = None
+    elif isinstance(traw, dict):
+        topology = parse_topology(Table(traw, "topology", errors), allow_disconnected=allow_disc)
+    elif "topology" in top.data:
+        errors.add("topology", f"expected a topology table or the name of a topology file, got {describe(traw)}")
+
+    sp = top.table("speed")
+    vmin = sp.number("vmin_mps", positive=True)
+    vmax = sp.number("vmax_mps", positive=True)
+    va = sp.number("va_hat", positive=True)
+    vb = sp.number("vb_hat", positive=True)
+    sp.finish()
+    speed_ok = all(math.isfinite(x) for x in (vmin, vmax, va, vb))
+    if speed_ok:
+        sp.check("vmax_mps", vmax > vmin, f"must exceed vmin_mps = {vmin:g}, got {vmax:g}")
+        sp.check("vb_hat", vb < va, f"must be below va_hat = {va:g} (the paper requires va > vb > 0), got {vb:g}")
+        speed_ok = vmax > vmin and vb < va
+
+    g = top.table("gains")
+    gains = Gains(*(g.number(k, positive=True) for k in ("k0", "epsilon", "k1", "k2", "k3", "k4")))
+    g.finish()
+
+    defaults_raw = top.raw("robot_defaults", {})
+    if not isinstance(defaults_raw, dict):
+        errors.add("robot_defaults", f"expected a table, got {describe(defaults_raw)}")
+        defaults_raw = {}
+    default_path = "path" in defaults_raw
+    origins = {k: f"robot_defaults.{key_text(k)}" for k in defaults_raw}
+    if not top.has("robots") and not default_path:
+        errors.add("robots", "missing (give a [robots.<id>] table for each robot of the topology, "
+                   "or a robot_defaults.path for all)")
+    rtab = top.table("robots", required=False)
+    robots: list[RobotSpec] = []
+    if rtab.ok:
+        rtab.used.update(rtab.data)
+        if topology is not None:
+            for rid in rtab.data:
+                if rid not in topology.index:
+                    hint = ""
+                    if not errors.full and len(topology.robots) <= MAX_HINT_ROBOTS:
+                        close = difflib.get_close_matches(rid, topology.robots, n=1, cutoff=0.6)
+                        hint = f" (did you mean {close[0]!r}?)" if close else ""
+                    errors.add(rtab.field(rid), f"not in the topology{hint}")
+            ids = list(topology.robots) if top.has("robots") or default_path else []
+            if top.has("robots") and not default_path:
+                missing = [rid for rid in ids if rid not in rtab.data]
+                if missing:
+                    errors.add("robots", f"no entry for topology robot{'s' if len(missing) > 1 else ''} "
+                               f"{_names(missing)} (or give robot_defaults.path)")
+                ids = [rid for rid in ids if rid in rtab.data]
+        else:  # the topology is unusable: still check the entries given
+            ids = list(rtab.data)
+        speed = (vmin, vmax, va, vb) if speed_ok else None
+        for rid in ids:
+            own = rtab.data.get(rid, {})
+            if not isinstance(own, dict):
+                errors.add(rtab.field(rid), f"expected a table, got {describe(own)}")
+                continue
+            merged_origins = {k: v for k, v in origins.items() if k not in own}
+            spec = _robot(Table(_merge(defaults_raw, own), rtab.field(rid), errors, merged_origins), rid, speed)
+            if spec is not None:
+                robots.append(spec)
+    # the fault schedule (agent.faults), checked against the robots it names
+    faults_raw = top.raw("faults", {})
+    if topology is not None:
+        from agent.faults import parse_faults
+
+        parse_faults(Table(faults_raw, "faults", errors), topology.robots)
+    top.finish()
+    if errors.count > n0 or topology is None:
+        return None
+    return Scenario(sc_name, fleet, seed, duration, dt, rate, allow_disc, topology,
+                    SpeedProfile(vmin, vmax, va, vb), gains, tuple(robots), source=name,
+                    faults=faults_raw if isinstance(faults_raw, dict) else {})
+
+
+def _robot(t: Table, rid: str, speed: tuple[float, float, float, float] | None) -> RobotSpec | None:
+    n = t.errors.count
+    lam = t.number("lambda", 1.0, positive=True)
+    phi = t.number("phi", 0.0)
+    path = parse_path(t.table("path"))
+    initial = _initial(t.table("initial", required=False))
+    t.finish()
+    if t.errors.count == n and speed is not None:
+        vmin, vmax, va, vb = speed
+        lo, hi = lam * (va - vb), lam * (va + vb)
+        if lo < vmin - RANGE_TOL or hi > vmax + RANGE_TOL:
+            t.errors.add(t.field("lambda"), f"vd range lambda*(va_hat -/+ vb_hat) = {lam:g}*({va:g} -/+ {vb:g}) = "
+                         f"[{lo:g}, {hi:g}] leaves [vmin_mps, vmax_mps] = [{vmin:g}, {vmax:g}]")
+    if t.errors.count > n or path is None:
+        return None
+    return RobotSpec(rid, path, lam, phi, initial)
+
+
+def load_scenario(path: str | os.PathLike[str]) -> Scenario:
+    """Read and validate a scenario file; raises InputError naming the file and the field."""
+    name = os.fspath(path)
+    errors = Errors(name)
+    data = read_toml(name)
+    sc = parse_scenario(data, name, FsPath(name).parent, errors, default_name=FsPath(name).stem)
+    errors.raise_if_any()
+    assert sc is not None
+    return sc
+
+
+def load_scenario_dict(data: dict[str, Any], name: str = "<scenario>") -> Scenario:
+    errors = Errors(name)
+    sc = parse_scenario(data, name, FsPath("."), errors)
+    errors.raise_if_any()
+    assert sc is not None
+    return sc
+
+
+SCENARIO_KEYS = ("name", "fleet", "seed", "duration_s", "dt_s", "record_rate_hz", "allow_disconnected", "topology",
+                 "speed", "gains", "robot_defaults")
+
+
+def is_scenario_data(data: dict[str, Any]) -> bool:
+    """A scenario has a topology, speed, gains, run settings and a robots table; a topology file has
+    only robots (an array), edges and generate at the top."""
+    return any(k in data for k in SCENARIO_KEYS) or isinstance(data.get("robots"), dict)
