@@ -184,18 +184,3 @@ class FaultyLinks:
                 detail += " held"
             detail += f" (aggregated over {now - t.since:.3g} s from t = {t.since:.3f})"
             self.emit(t.since, kind, self.robot, detail)
-
-
-def schedule_of(sc) -> FaultSchedule | None:
-    """The scenario's [faults] table, parsed against its robots (None if it has none)."""
-    if not sc.faults:
-        return None
-    from agent.faults import parse_faults
-    from topology.fields import Errors, Table
-
-    errors = Errors(sc.source or sc.name)
-    sched = parse_faults(Table(sc.faults, "faults", errors), sc.topology.robots)
-    errors.raise_if_any()
-    return sched
-
-

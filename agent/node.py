@@ -25,12 +25,12 @@ import msgpack
 import numpy as np
 
 from agent.closedloop import PSI, S, V, R, X, Y, Coordination, Evaluation, evaluate
+from agent.config import RobotConfig
 from agent.frenet import wrap_angle
 from agent.messages import Drop, SMessage, decode_s
 from agent.paths import PathOf
 from agent.rk4 import rk4_step
 from agent.speed import outside_limits
-from sim.scenario import Scenario
 
 S_RATE_FACTOR = 4.0  # |s-dot| = |k1 x1 + v cos psi1| can exceed vmax in the transient
 S_MARGIN_M = 1.0
@@ -81,25 +81,20 @@ class Counters:
 
 
 class RobotNode:
-    def __init__(self, sc: Scenario, robot_id: str, publish_s: Callable[[bytes], None],
+    def __init__(self, config: RobotConfig, publish_s: Callable[[bytes], None],
                  publish_telemetry: Callable[[bytes], None], options: NodeOptions | None = None,
                  on_event: Callable[[float, str, str, str], None] | None = None) -> None:
-        self.sc = sc
-        self.id = robot_id
-        self.opts = options or NodeOptions(telemetry_every=sc.record_every)
-        spec = sc.robot(robot_id)
-        i = sc.topology.index[robot_id]
-        self.path = PathOf(spec.path)
-        self.coord = Coordination(spec.lam, spec.phi, sc.speed.va_hat, sc.speed.vb_hat)
-        self.state = sc.initial_state()[:, i].copy()
-        self.neighbours = {
-            j: Neighbour(j, sc.robot(j).lam, sc.robot(j).phi, sc.robot(j).initial.s0)
-            for j in sc.topology.neighbours(robot_id)
-        }
+        self.cfg = config
+        self.id = config.robot
+        self.opts = options or NodeOptions(telemetry_every=config.record_every)
+        self.path = PathOf(config.path)
+        self.coord = Coordination(config.lam, config.phi, config.speed.va_hat, config.speed.vb_hat)
+        self.state = np.array(config.initial_state)
+        self.neighbours = {nb.robot: Neighbour(nb.robot, nb.lam, nb.phi, nb.s0) for nb in config.neighbours}
         self.publish_s = publish_s
         self.publish_telemetry = publish_telemetry
         self.count = Counters()
-        self.s_rate_bound = S_RATE_FACTOR * sc.speed.vmax_mps
+        self.s_rate_bound = S_RATE_FACTOR * config.speed.vmax_mps
         self.last_eval: Evaluation | None = None
         self.degree = 0
         self.on_event = on_event  # (t, kind, this robot, detail): neighbour dropped / re-admitted, drops
@@ -124,7 +119,7 @@ class RobotNode:
         return None
 
     def _check_sequence(self, nb: Neighbour, msg: SMessage, now_s: float) -> SMessage | Drop:
-        if max(msg.t, msg.seq * self.sc.dt_s) > now_s + FUTURE_TOLERANCE_S:
+        if max(msg.t, msg.seq * self.cfg.dt_s) > now_s + FUTURE_TOLERANCE_S:
             return Drop.FUTURE
         if nb.last is not None and msg.seq <= nb.last.seq:
             return Drop.REPLAY
@@ -199,7 +194,7 @@ class RobotNode:
         held = [nb for nb in self.neighbours.values() if nb.last is not None and self._in_row(nb, t)]
         total = math.fsum(nb.gamma() for nb in held)
         if self.opts.compensate_delay:
-            va = self.sc.speed.va_hat
+            va = self.cfg.speed.va_hat
             # forward from old samples, back from samples a robot ahead of this one's clock sent
             total += math.fsum(va * (t - nb.last.t) for nb in held)  # type: ignore[union-attr]
         return len(held), total
@@ -210,7 +205,7 @@ class RobotNode:
         Publishing the state just reached (not the one the step started from) makes it
         reach the neighbours in time for their next tick: the value they hold is then
         younger by one step, and the bias its age puts on (13) smaller."""
-        dt = self.sc.dt_s
+        dt = self.cfg.dt_s
         t = n * dt
         self.report_drops(t)
         degree, nsum = self.neighbour_information(t)
@@ -218,12 +213,12 @@ class RobotNode:
         deg_f = float(degree)
 
         def rhs(y: np.ndarray) -> tuple[np.ndarray, Evaluation]:
-            ev = evaluate(y, self.path, self.sc.gains, self.coord, deg_f, nsum)
+            ev = evaluate(y, self.path, self.cfg.gains, self.coord, deg_f, nsum)
             return ev.deriv, ev
 
         y_next, ev = rk4_step(rhs, self.state, dt)
         self.count.ticks += 1
-        if outside_limits(ev.vd, self.sc.speed.vmin_mps, self.sc.speed.vmax_mps):
+        if outside_limits(ev.vd, self.cfg.speed.vmin_mps, self.cfg.speed.vmax_mps):
             self.count.vd_out_of_range += 1
         if n % self.opts.telemetry_every == 0:
             self.publish_telemetry(self.telemetry(t, n, ev))

@@ -24,7 +24,6 @@ every tick, catching up.
 from __future__ import annotations
 
 import asyncio
-import ctypes
 import gc
 import math
 import os
@@ -38,15 +37,15 @@ import msgpack
 import numpy as np
 
 from agent.clock import Clock, ScaledWallClock, wall_ns
+from agent.config import RobotConfig
 from agent.faults import FaultSchedule
-from agent.faultylink import FaultyLinks, schedule_of
+from agent.lifetime import die_with_parent, parent_pid
+from agent.faultylink import FaultyLinks
 from agent.messages import Drop
 from agent.node import NodeOptions, RobotNode
 from agent.transport import ZenohTransport
 from agent.zconfig import DEFAULT_ROUTER, zenoh_config
-from sim.scenario import Scenario
 
-PARENT_ENV = "PATHSYNC_PARENT_PID"
 CATCH_UP_S = 0.5  # simulated seconds
 RESUME_KEYS = ("x", "y", "psi", "v", "r", "s")  # the state rows [X, Y, psiB, v, r, s], as in telemetry
 # Zenoh's runtimes for a robot process (read from ZENOH_RUNTIME when the first session opens;
@@ -59,18 +58,6 @@ AGENT_ZENOH_RUNTIME = ("(app: (worker_threads: 1, max_blocking_threads: 1), rx: 
 TRACE_ENV = "PATHSYNC_TRACE_DIR"  # for the benchmarks: write DIR/<robot>.trace.csv (wall times of s sent and used)
 LATE_BIN_MS = 0.1  # the histogram of how late the ticks start, in wall milliseconds
 LATE_BINS = 1000  # up to 100 ms; later ticks go to the last bin (and the maximum is kept)
-
-
-def die_with_parent() -> None:
-    """If a launcher started us, exit when it dies, even if it is SIGKILLed (PR_SET_PDEATHSIG)."""
-    parent = os.environ.get(PARENT_ENV)
-    if not parent or not sys.platform.startswith("linux"):
-        return
-    PR_SET_PDEATHSIG = 1
-    libc = ctypes.CDLL(None, use_errno=True)
-    libc.prctl(PR_SET_PDEATHSIG, signal.SIGTERM, 0, 0, 0)
-    if os.getppid() != int(parent):  # the launcher died before prctl took effect
-        os._exit(1)
 
 
 @dataclass(frozen=True)
@@ -97,8 +84,8 @@ class AgentOptions:
 class AgentProcess:
     """Glue between a RobotNode, a Zenoh transport and a clock (made by `make_clock(epoch)`)."""
 
-    def __init__(self, sc: Scenario, opts: AgentOptions, make_clock: Callable[[float], Clock]) -> None:
-        self.sc = sc
+    def __init__(self, config: RobotConfig, opts: AgentOptions, make_clock: Callable[[float], Clock]) -> None:
+        self.cfg = config
         self.opts = opts
         self.make_clock = make_clock
         self.clock: Clock | None = None if opts.epoch_unix is None else make_clock(opts.epoch_unix)
@@ -111,23 +98,23 @@ class AgentProcess:
         self.continued = False  # SIGCONT arrived: the process was stopped
         self.resumed = opts.resume_state is not None
         rate = opts.publish_rate_hz
-        every = max(1, round(1.0 / (rate * sc.dt_s)))
-        self.schedule: FaultSchedule | None = schedule_of(sc)
+        every = max(1, round(1.0 / (rate * config.dt_s)))
+        self.schedule: FaultSchedule | None = config.faults
         a = self.schedule.agent if self.schedule is not None else None
         # with a [faults] table, its [faults.agent] settings (their defaults if it is absent), as
         # sim.engine.netsim does; without one, the paper's law (no failure detection)
-        node_opts = NodeOptions(publish_every=every, telemetry_every=sc.record_every,
+        node_opts = NodeOptions(publish_every=every, telemetry_every=config.record_every,
                                 compensate_delay=opts.compensate_delay or bool(a and a.compensate_delay),
                                 **({"detect_failures": a.detect_failures, "stale_timeout_s": a.stale_timeout_s}
                                    if a is not None else {}))
         self.use_liveliness = a.liveliness if a is not None else True
-        self.node = RobotNode(sc, opts.robot, self._publish_s, self._publish_telemetry, node_opts,
+        self.node = RobotNode(config, self._publish_s, self._publish_telemetry, node_opts,
                               on_event=self._node_event)
         if opts.resume_state is not None:
             self.node.state = np.array([float(opts.resume_state[k]) for k in RESUME_KEYS])
         self.links: FaultyLinks | None = None
         if self.schedule is not None and self.schedule.has_link_faults:
-            self.links = FaultyLinks(self, self.schedule, sc.seed, opts.robot, list(self.node.neighbours),
+            self.links = FaultyLinks(self, self.schedule, config.seed, opts.robot, list(self.node.neighbours),
                                      lambda: None if self.clock is None else self.clock.now_s(), self._emit)
         self.transport: ZenohTransport | None = None
         # how late each tick started after its due time, wall ms: a histogram and the largest
@@ -252,7 +239,7 @@ class AgentProcess:
                 return 0
         if self.opts.resume_file is not None:
             self.resumed = self._read_resume_file(self.opts.resume_file)
-        self.transport = ZenohTransport(session, self.sc.fleet, self.opts.robot, list(self.node.neighbours), loop,
+        self.transport = ZenohTransport(session, self.cfg.fleet, self.opts.robot, list(self.node.neighbours), loop,
                                         self.links if self.links is not None else self)
         if not self.node.neighbours:
             self.neighbours_ready.set()
@@ -269,15 +256,15 @@ class AgentProcess:
             except asyncio.TimeoutError:
                 missing = sorted(set(self.node.neighbours) - self.alive)
                 print(f"agent {self.opts.robot}: starting without {', '.join(missing)}", file=sys.stderr)
-        dt = self.sc.dt_s
-        duration = self.opts.duration_s if self.opts.duration_s is not None else self.sc.duration_s
+        dt = self.cfg.dt_s
+        duration = self.opts.duration_s if self.opts.duration_s is not None else self.cfg.duration_s
         n_end = int(round(duration / dt))
         # a robot a little late for the epoch runs the ticks it missed; one started well after it
         # (a late joiner, a restart) begins at the current tick, from its initial or resumed state
         now = self.clock.now_s()
         n = 0 if now < CATCH_UP_S else math.floor(now / dt)
         self.event("start", self.opts.robot, f"tick {n}" + (" resume" if self.resumed else ""))
-        parent = int(os.environ.get(PARENT_ENV, "0") or 0)
+        parent = parent_pid()
         deferred: tuple[int, float, str] | None = None
         if self.trace_dir is not None:
             self.trace.append(("loop", self.opts.robot, n, wall_ns()))
@@ -335,7 +322,7 @@ class AgentProcess:
                 f.cancel()
 
 
-def run_agent(sc: Scenario, opts: AgentOptions) -> int:
+def run_agent(config: RobotConfig, opts: AgentOptions) -> int:
     import zenoh
 
     die_with_parent()
@@ -343,7 +330,7 @@ def run_agent(sc: Scenario, opts: AgentOptions) -> int:
     conf = zenoh_config(opts.mode, listen=opts.listen, connect=opts.connect, connect_retry=opts.connect_retry)
 
     async def main() -> int:
-        agent = AgentProcess(sc, opts, lambda epoch: ScaledWallClock(epoch, opts.time_scale))
+        agent = AgentProcess(config, opts, lambda epoch: ScaledWallClock(epoch, opts.time_scale))
         loop = asyncio.get_running_loop()
         for sig in (signal.SIGTERM, signal.SIGINT):
             loop.add_signal_handler(sig, agent.stop.set)

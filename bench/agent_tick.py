@@ -47,7 +47,7 @@ def main() -> None:
     sc = load_scenario(args.scenario)
     rid = args.robot or sc.robot_ids[0]
     sent = [0]
-    node = RobotNode(sc, rid, lambda b: sent.__setitem__(0, sent[0] + len(b)), lambda b: None)
+    node = RobotNode(sc.robot_config(rid), lambda b: sent.__setitem__(0, sent[0] + len(b)), lambda b: None)
     for j in sc.topology.neighbours(rid):
         node.receive(j, SMessage(j, 1, sc.robot(j).initial.s0, 0.0).encode(), 0.0)
     n = [0]

@@ -41,7 +41,6 @@ import numpy as np
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
-from agent.faultylink import schedule_of  # noqa: E402
 from sim.engine.ideal import simulate  # noqa: E402
 from sim.scenario import load_scenario  # noqa: E402
 from sim.results.timeseries import Timeseries  # noqa: E402
@@ -73,7 +72,7 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     d = Path(args.run_dir)
     sc = load_scenario(args.scenario)
-    sched = schedule_of(sc)
+    sched = sc.faults
     crashes = [c for c in (sched.node_changes() if sched else []) if c.kind == "crash"]
     # without a crash (the paper's own scenario) the whole run is "before the kill"
     killed, t_kill = (crashes[0].robot, crashes[0].t) if crashes else ("", sc.duration_s + sc.dt_s)

@@ -59,13 +59,11 @@ def cmd_sim(args: argparse.Namespace) -> int:
         sc = sc.replace(seed=args.seed)
     duration = args.duration if args.duration is not None else sc.duration_s
     show, done = _progress_line("sim", duration)
-    if sc.faults:
-        # a fault schedule needs robot nodes exchanging messages: the networked simulator
-        from sim.engine.netsim import load_fault_scenario
+    if sc.faults is not None:
+        # a fault plan needs robot nodes exchanging messages: the networked simulator
         from sim.runs import run_netsim
 
-        _, schedule = load_fault_scenario(args.scenario)
-        d, metrics = run_netsim(sc, schedule, args.out, duration_s=args.duration, progress=show)
+        d, metrics = run_netsim(sc, args.out, duration_s=args.duration, progress=show)
     else:
         d, metrics = run_simulation(sc, args.out, duration_s=args.duration, progress=show)
     done()
@@ -74,11 +72,10 @@ def cmd_sim(args: argparse.Namespace) -> int:
 
 
 def cmd_netsim(args: argparse.Namespace) -> int:
-    from sim.engine.netsim import load_fault_scenario
     from sim.runs import run_netsim
+    from sim.scenario import load_scenario
 
-    sc, sched = load_fault_scenario(args.scenario)
-    d, m = run_netsim(sc, sched, args.out, seed=args.seed, duration_s=args.duration)
+    d, m = run_netsim(load_scenario(args.scenario), args.out, seed=args.seed, duration_s=args.duration)
     print(summary_line(d, m))
     return 0
 
@@ -135,7 +132,7 @@ def cmd_agent(args: argparse.Namespace) -> int:
                         compensate_delay=args.compensate_delay, resume_state=resume, resume_file=resume_file,
                         start_at_s=args.start_at, tick_offset_s=args.tick_offset, connect_retry=args.connect_retry,
                         **({"publish_rate_hz": args.publish_rate} if args.publish_rate else {}))
-    return run_agent(sc, opts)
+    return run_agent(sc.robot_config(args.robot), opts)
 
 
 def cmd_router(args: argparse.Namespace) -> int:

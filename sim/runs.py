@@ -9,7 +9,6 @@ from collections import Counter
 from pathlib import Path
 from typing import Any, Callable
 
-from agent.faults import FaultSchedule
 from sim.engine.ideal import simulate
 from sim.engine.netsim import simulate_network
 from sim.results import rundir
@@ -37,16 +36,16 @@ def run_simulation(sc: Scenario, out: str | os.PathLike[str], *, duration_s: flo
     return d, metrics
 
 
-def run_netsim(sc: Scenario, schedule: FaultSchedule, out: str | os.PathLike[str], *, seed: int | None = None,
+def run_netsim(sc: Scenario, out: str | os.PathLike[str], *, seed: int | None = None,
                duration_s: float | None = None, progress: Progress | None = None) -> tuple[Path, dict[str, Any]]:
-    """`pathsync netsim`: the robot nodes over the simulated network; the run directory as `pathsync sim`
-    writes it, plus the events."""
+    """`pathsync netsim`: the robot nodes over the simulated network, under the scenario's fault plan (none:
+    a perfect network); the run directory as `pathsync sim` writes it, plus the events."""
     t0 = time.time()
     seed = sc.seed if seed is None else seed
     sc = sc.replace(seed=seed, **({} if duration_s is None else {"duration_s": duration_s}))
     d = rundir.begin(out)
-    rundir.write_scenario(d, sc if sc.faults or not schedule.raw else sc.replace(faults=schedule.raw))
-    res = simulate_network(sc, schedule, progress=progress)
+    rundir.write_scenario(d, sc)
+    res = simulate_network(sc, progress=progress)
     rundir.write_timeseries(d, res.timeseries)
     rundir.write_events(d, res.events)
     metrics = scenario_metrics(sc, res.timeseries, res.vd_out_of_range)

@@ -36,7 +36,7 @@ from itertools import product
 from pathlib import Path
 from typing import Any, Sequence
 
-from topology.fields import Errors, InputError, Problem, Table, read_toml
+from topology.fields import Errors, InputError, Problem, read_toml
 
 MAX_POINTS = 10_000
 MAX_ANNOTATED = 15  # heatmap cells carry their value up to this many rows and columns
@@ -199,7 +199,6 @@ def validate(data: dict[str, Any], name: str) -> None:
 # -- one grid point (runs in a worker process) -------------------------------------------------
 def run_point(data: dict[str, Any], name: str, netsim: bool) -> dict[str, Any]:
     """Simulate one scenario dict and return its metrics (no time series is kept)."""
-    from agent.faults import FaultSchedule, parse_faults
     from sim.results.metrics import scenario_metrics
     from sim.scenario import parse_scenario
 
@@ -210,9 +209,7 @@ def run_point(data: dict[str, Any], name: str, netsim: bool) -> dict[str, Any]:
     if netsim:
         from sim.engine.netsim import simulate_network
 
-        sched = parse_faults(Table(sc.faults, "faults", errors), sc.robot_ids) if sc.faults else FaultSchedule()
-        errors.raise_if_any()
-        res = simulate_network(sc, sched)
+        res = simulate_network(sc)
         ts, out_of_range = res.timeseries, res.vd_out_of_range
     else:
         from sim.engine.ideal import simulate
@@ -295,7 +292,7 @@ def prepare(scenario: str, param_texts: Sequence[str], *, seed: int | None = Non
         base["seed"] = seed
     if duration_s is not None:
         base["duration_s"] = duration_s
-    netsim = bool(sc.faults) or any(p.path[0] == "faults" for p in params)
+    netsim = sc.faults is not None or any(p.path[0] == "faults" for p in params)
     points = grid_points(params)
     datas = []
     for pt in points:

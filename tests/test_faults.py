@@ -11,7 +11,8 @@ import pytest
 from agent import faults as F
 from agent.faults import (INF, AgentSettings, Cut, Delay, Duplicate, FaultSchedule, GilbertElliott,
                           GilbertElliottState, Links, LinkChannel, Loss, Reorder, SwitchedEdge, Switching, Window,
-                          link_rng, parse_faults, parse_link)
+                          link_rng, parse_link)
+from sim.scenario.faults import parse_faults
 from topology.fields import Errors, InputError, Table
 
 ROBOTS = ("r1", "r2", "r3", "r4")

@@ -76,7 +76,7 @@ def test_decoder_accepts_only_well_formed_maps(obj):
 
 
 def node() -> RobotNode:
-    return RobotNode(load_scenario(PAPER), "r1", lambda b: None, lambda b: None)
+    return RobotNode(load_scenario(PAPER).robot_config("r1"), lambda b: None, lambda b: None)
 
 
 def test_node_drops_replays_jumps_and_strangers_and_counts_them():
@@ -144,7 +144,7 @@ def test_one_stream_drives_every_drop_reason():
 
 def test_drops_become_one_event_per_second_by_sender_and_reason():
     events = []
-    n = RobotNode(load_scenario(PAPER), "r1", lambda b: None, lambda b: None,
+    n = RobotNode(load_scenario(PAPER).robot_config("r1"), lambda b: None, lambda b: None,
                   on_event=lambda *e: events.append(e))
     for k in range(300):  # 300 bad messages in the first 3 s: 3 events, not 300
         n.receive("r2", b"\xc1", k * 0.01)

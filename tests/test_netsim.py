@@ -20,10 +20,16 @@ import pytest
 from agent.faults import (AgentSettings, Cut, Delay, Duplicate, FaultSchedule, GilbertElliott, Links, Loss,
                           Reorder, Window, parse_link)
 from sim.results.metrics import spread
-from sim.engine.netsim import load_fault_scenario, simulate_network
+from sim.engine.netsim import simulate_network
 from sim.runs import run_netsim
 from sim.scenario import load_scenario
 from topology.fields import InputError
+
+
+def load_fault_scenario(path):
+    """The scenario and its fault plan (an empty one if it has none)."""
+    sc = load_scenario(path)
+    return sc, sc.faults if sc.faults is not None else FaultSchedule()
 
 REPO = Path(__file__).resolve().parent.parent
 FAULTS = REPO / "scenarios" / "faults"
@@ -84,7 +90,7 @@ RANDOM = FaultSchedule(
 
 
 def _run_dir(paper, tmp: Path, seed: int) -> tuple[bytes, bytes]:
-    d, _ = run_netsim(paper, RANDOM, tmp, seed=seed, duration_s=8.0)
+    d, _ = run_netsim(paper.replace(faults=RANDOM), tmp, seed=seed, duration_s=8.0)
     return (d / "timeseries.csv").read_bytes(), (d / "events.csv").read_bytes()
 
 
@@ -102,7 +108,7 @@ def test_same_seed_gives_byte_identical_output_and_another_seed_differs(paper, t
 
 def test_run_directory_has_the_simulators_layout(paper, tmp_path):
     sc, sched = load_fault_scenario(FAULTS / "crash.toml")
-    d, metrics = run_netsim(sc, sched, tmp_path / "run", duration_s=25.0)
+    d, metrics = run_netsim(sc.replace(faults=sched), tmp_path / "run", duration_s=25.0)
     for name in ("scenario.toml", "meta.json", "timeseries.csv", "events.csv", "metrics.json"):
         assert (d / name).is_file(), name
     assert not (d / "INCOMPLETE").exists()
@@ -330,7 +336,7 @@ def test_metrics_count_each_robots_drops_and_duplicates_become_replays(paper, tm
     """Every duplicated message's second copy reaches its receiver as a replay, is dropped, and is
     counted in that robot's metrics.json entry; the first copy counts as received."""
     dup = FaultSchedule(duplicates_=(Duplicate(Window(), Links.all(), 0.1),))
-    d, m = run_netsim(paper, dup, tmp_path / "dup", seed=3, duration_s=10.0)
+    d, m = run_netsim(paper.replace(faults=dup), tmp_path / "dup", seed=3, duration_s=10.0)
     with open(d / "events.csv") as fh:
         rows = [line.rstrip("\n").split(",", 3) for line in fh][1:]
     dups_to = {r: sum(1 for _, kind, _, detail in rows if kind == "duplicate" and detail.split()[0].endswith(f"->{r}"))

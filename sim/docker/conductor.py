@@ -38,7 +38,7 @@ from typing import Any
 import msgpack
 
 from agent.messages import epoch_key, robot_of_key
-from agent.process import PARENT_ENV
+from agent.lifetime import PARENT_ENV
 from agent.zconfig import EXTRA_ENV, zenoh_config
 from sim.args import positive
 from sim.results import rundir
@@ -209,7 +209,8 @@ def finalize(sc: Scenario, d: Path, launch: dict[str, Any], started_unix: float)
     if ts.t.size:
         metrics["difference_from_sim"] = compare_with_sim(sc, ts, sc.duration_s)
     rundir.write_json(d / "metrics.json", metrics)
-    faults = {"seed": sc.seed, "table": sc.faults, "node_faults": [list(e) for e in host]} if sc.faults else None
+    faults = ({"seed": sc.seed, "table": sc.faults.raw, "node_faults": [list(e) for e in host]}
+              if sc.faults is not None else None)
     rundir.write_json(d / "meta.json", rundir.meta(sc, kind="compose", started_unix=started_unix,
                                                    wall_time_s=time.time() - started_unix, faults=faults, **launch,
                                                    recording={"messages": rec.messages, "truncated": rec.truncated}))

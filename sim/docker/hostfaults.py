@@ -62,9 +62,7 @@ def wait_for_epoch(run_dir: Path, since_unix: float, timeout_s: float) -> dict[s
 
 
 def plan(sc, extra_crashes: Sequence[tuple[str, float]] = ()) -> list[NodeChange]:
-    from agent.faultylink import schedule_of
-
-    sched = schedule_of(sc)
+    sched = sc.faults
     changes = list(sched.node_changes()) if sched is not None else []
     changes += [NodeChange(t, "crash", r) for r, t in extra_crashes]
     order = {"unpause": 0, "restart": 1, "crash": 2, "pause": 3}

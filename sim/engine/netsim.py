@@ -23,40 +23,20 @@ nothing of its neighbours until they are heard again.
 
 from __future__ import annotations
 
-import os
 from dataclasses import dataclass
-from pathlib import Path as FsPath
 from typing import Callable
 
 import numpy as np
 
 from agent.closedloop import PSI, S, V, R, X, Y
-from agent.faults import FaultSchedule, NodeChange, parse_faults
+from agent.faults import FaultSchedule, NodeChange
 from agent.frenet import wrap_angle
 from agent.messages import Drop
 from agent.node import NodeOptions, RobotNode
 from agent.speed import outside_limits
 from sim.engine.network import Event, SimNetwork
-from sim.scenario import Scenario, parse_scenario
+from sim.scenario import Scenario
 from sim.results.timeseries import COLUMNS, Timeseries
-from topology.fields import Errors, Table, read_toml
-
-
-# -- the scenario file with its [faults] table -------------------------------------------------
-def load_fault_scenario(path: str | os.PathLike[str]) -> tuple[Scenario, FaultSchedule]:
-    """A scenario file with an optional [faults] table (agent.faults).  Raises InputError naming
-    the file and the field, for the scenario and the faults alike."""
-    name = os.fspath(path)
-    errors = Errors(name)
-    data = read_toml(name)
-    faults_raw = data.pop("faults", {})
-    sc = parse_scenario(data, name, FsPath(name).parent, errors, default_name=FsPath(name).stem)
-    sched = None
-    if sc is not None:
-        sched = parse_faults(Table(faults_raw, "faults", errors), sc.robot_ids)
-    errors.raise_if_any()
-    assert sc is not None and sched is not None
-    return sc, sched
 
 
 def node_options(sc: Scenario, schedule: FaultSchedule) -> NodeOptions:
@@ -105,6 +85,7 @@ class NetSim:
         self.seed = sc.seed if seed is None else seed
         self.opts = options or node_options(sc, schedule)
         self.net = SimNetwork(sc.topology, schedule, self.seed, liveliness=schedule.agent.liveliness)
+        self.configs = {r: sc.robot_config(r) for r in sc.robot_ids}
         self.nodes: dict[str, RobotNode] = {}
         self.status = {r: "up" for r in sc.robot_ids}
         for r in sc.robot_ids:
@@ -112,7 +93,7 @@ class NetSim:
 
     def _start(self, robot: str, state: np.ndarray | None) -> None:
         tr = self.net.attach(robot, _Inbound(self, robot))
-        node = RobotNode(self.sc, robot, tr.publish_s, tr.publish_telemetry, self.opts, on_event=self.net.log)
+        node = RobotNode(self.configs[robot], tr.publish_s, tr.publish_telemetry, self.opts, on_event=self.net.log)
         if state is not None:
             node.state = state.copy()
         self.nodes[robot] = node
@@ -193,5 +174,8 @@ class NetSim:
 def simulate_network(sc: Scenario, schedule: FaultSchedule | None = None, *, seed: int | None = None,
                      duration_s: float | None = None, options: NodeOptions | None = None,
                      progress: Callable[[float], None] | None = None) -> NetSimResult:
-    """Run the fleet of RobotNodes through the simulated network under `schedule` (none: no faults)."""
-    return NetSim(sc, schedule or FaultSchedule(), seed=seed, options=options).run(duration_s, progress=progress)
+    """Run the fleet of RobotNodes through the simulated network under `schedule` (by default the scenario's
+    fault plan; a scenario without one: a perfect network)."""
+    if schedule is None:
+        schedule = sc.faults if sc.faults is not None else FaultSchedule()
+    return NetSim(sc, schedule, seed=seed, options=options).run(duration_s, progress=progress)

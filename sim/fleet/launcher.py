@@ -26,7 +26,6 @@ written at the crash to a file the new process reads at its start
 from __future__ import annotations
 
 import asyncio
-import math
 import os
 import signal
 import socket
@@ -41,9 +40,8 @@ import json
 import msgpack
 import numpy as np
 
-from agent.faultylink import schedule_of
 from agent.messages import epoch_key, events_key, robot_of_key
-from agent.process import PARENT_ENV
+from agent.lifetime import PARENT_ENV
 from agent.zconfig import zenoh_config
 from sim.results import rundir
 from sim.engine.ideal import simulate
@@ -111,7 +109,7 @@ class Launcher:
         self.started_s: float | None = None
         self.latest: dict[str, dict[str, Any]] = {}
         self.alive: set[str] = set()
-        self.schedule = schedule_of(sc)
+        self.schedule = sc.faults
         self.fault_events: list[tuple[float, str, str, str]] = []  # node faults applied, as events
         self.crash_state: dict[str, dict[str, Any]] = {}  # robot -> its last telemetry before the crash
         self.env = dict(os.environ, **{PARENT_ENV: str(os.getpid())})
@@ -426,8 +424,8 @@ class Launcher:
                               for c in self.children],
                 "interrupted": self.interrupted or None,
                 "secure": plan.summary() if plan else None,
-                "faults": {"seed": sc.seed, "table": sc.faults, "node_faults": [list(e) for e in self.fault_events]}
-                if sc.faults else None}
+                "faults": {"seed": sc.seed, "table": sc.faults.raw, "node_faults": [list(e) for e in self.fault_events]}
+                if sc.faults is not None else None}
 
     def _interrupt(self, sig: int) -> None:
         self.interrupted = signal.Signals(sig).name

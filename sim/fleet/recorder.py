@@ -23,7 +23,7 @@ import msgpack
 from mcap.writer import CompressionType, Writer
 
 from agent.messages import Drop, decode_s, robot_of_key
-from agent.process import die_with_parent
+from agent.lifetime import die_with_parent
 from agent.zconfig import zenoh_config
 
 FLUSH_S = 0.25

@@ -7,7 +7,7 @@ import sys
 import threading
 from typing import Sequence
 
-from agent.process import die_with_parent
+from agent.lifetime import die_with_parent
 from agent.zconfig import DEFAULT_ROUTER, zenoh_config
 
 

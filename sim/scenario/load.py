@@ -14,6 +14,7 @@ from pathlib import Path as FsPath
 from typing import Any
 
 from agent.pathfollowing import Gains
+from sim.scenario.faults import parse_faults
 from sim.scenario.model import Initial, RobotSpec, Scenario, SpeedProfile, check_run
 from sim.scenario.paths import parse_path
 from topology.fields import Errors, InputError, Table, describe, key_text, read_toml, short_repr
@@ -145,18 +146,15 @@ def parse_scenario(data: Any, name: str, base_dir: FsPath, errors: Errors, *, de
             spec = _robot(Table(_merge(defaults_raw, own), rtab.field(rid), errors, merged_origins), rid, speed)
             if spec is not None:
                 robots.append(spec)
-    # the fault schedule (agent.faults), checked against the robots it names
+    # the fault plan, read once here and checked against the robots it names
     faults_raw = top.raw("faults", {})
-    if topology is not None:
-        from agent.faults import parse_faults
-
-        parse_faults(Table(faults_raw, "faults", errors), topology.robots)
+    plan = parse_faults(Table(faults_raw, "faults", errors), topology.robots) if topology is not None else None
     top.finish()
     if errors.count > n0 or topology is None:
         return None
     return Scenario(sc_name, fleet, seed, duration, dt, rate, allow_disc, topology,
                     SpeedProfile(vmin, vmax, va, vb), gains, tuple(robots), source=name,
-                    faults=faults_raw if isinstance(faults_raw, dict) else {})
+                    faults=plan if faults_raw else None)
 
 
 def _robot(t: Table, rid: str, speed: tuple[float, float, float, float] | None) -> RobotSpec | None:

@@ -9,11 +9,13 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Sequence
 
 import numpy as np
 
 from agent.closedloop import Coordination
+from agent.config import NeighbourSpec, RobotConfig, SpeedProfile
+from agent.faults import FaultSchedule
 from agent.frenet import pose_from_frenet
 from agent.pathfollowing import Gains
 from agent.paths import Path, PathSet
@@ -22,16 +24,6 @@ from topology.fields import Errors, Table
 from topology.graph import Topology
 
 MAX_STEPS = 1e9  # duration_s / dt_s
-
-
-@dataclass(frozen=True)
-class SpeedProfile:
-    """Speed limits and the speed profile (va_hat, vb_hat) of eq. (13), in coordination units."""
-
-    vmin_mps: float
-    vmax_mps: float
-    va_hat: float
-    vb_hat: float
 
 
 @dataclass(frozen=True)
@@ -70,7 +62,7 @@ class Scenario:
     gains: Gains
     robots: tuple[RobotSpec, ...]
     source: str = field(default="", compare=False)
-    faults: dict[str, Any] = field(default_factory=dict)  # the [faults] table as written (agent.faults)
+    faults: FaultSchedule | None = None  # the fault plan of the [faults] table (sim.scenario.faults); None: none
 
     @property
     def record_every(self) -> int:
@@ -97,16 +89,16 @@ class Scenario:
 
     def initial_state(self) -> np.ndarray:
         """The fleet's initial state, rows [X, Y, psiB, v, r, s], one column per robot."""
-        ini = [r.initial for r in self.robots]
-        s0 = np.array([i.s0 for i in ini])
-        a, b, c = (np.array([getattr(i, k) for i in ini]) for k in "abc")
-        frenet = np.array([i.frame == "frenet" for i in ini])
-        f = self.path_set().frame(s0)
-        X, Y, psi = pose_from_frenet(a, b, c, f)
-        X = np.where(frenet, X, a)
-        Y = np.where(frenet, Y, b)
-        psi = np.where(frenet, psi, c)
-        return np.stack([X, Y, psi, np.array([i.v_mps for i in ini]), np.array([i.r_radps for i in ini]), s0])
+        return initial_states(self.robots)
+
+    def robot_config(self, robot_id: str) -> RobotConfig:
+        """All that robot `robot_id` is told of the fleet (its node and process take nothing else)."""
+        spec = self.robot(robot_id)
+        neighbours = tuple(NeighbourSpec(j, self.robot(j).lam, self.robot(j).phi, self.robot(j).initial.s0)
+                           for j in self.topology.neighbours(robot_id))
+        return RobotConfig(robot_id, self.fleet, spec.path, self.gains, spec.lam, spec.phi, self.speed,
+                           tuple(float(x) for x in initial_states((spec,))[:, 0]), neighbours, self.dt_s,
+                           self.duration_s, self.record_every, self.seed, self.faults)
 
     def replace(self, **changes: Any) -> "Scenario":
         """A copy with some fields changed (a command-line override, say).  The run settings
@@ -141,7 +133,7 @@ class Scenario:
             "gains": {"k0": self.gains.k0, "epsilon": self.gains.eps, "k1": self.gains.k1, "k2": self.gains.k2,
                       "k3": self.gains.k3, "k4": self.gains.k4},
             "robots": {r.id: _robot_dict(r) for r in self.robots},
-            **({"faults": self.faults} if self.faults else {}),
+            **({"faults": self.faults.raw} if self.faults is not None and isinstance(self.faults.raw, dict) else {}),
         }
 
 
@@ -167,3 +159,18 @@ def check_run(errors: Errors, duration: float, dt: float, rate: float) -> None:
         elif not duration / dt <= MAX_STEPS:
             errors.add("duration_s", f"duration_s / dt_s = {duration / dt:.3g} steps, more than the "
                        f"{MAX_STEPS:.0e} allowed")
+
+
+def initial_states(robots: Sequence[RobotSpec]) -> np.ndarray:
+    """Initial states of some robots, rows [X, Y, psiB, v, r, s], one column per robot: a pose as given,
+    or the pose of Frenet errors (x1, y1, psi1) from the target at s0."""
+    ini = [r.initial for r in robots]
+    s0 = np.array([i.s0 for i in ini])
+    a, b, c = (np.array([getattr(i, k) for i in ini]) for k in "abc")
+    frenet = np.array([i.frame == "frenet" for i in ini])
+    f = PathSet([r.path for r in robots]).frame(s0)
+    X, Y, psi = pose_from_frenet(a, b, c, f)
+    X = np.where(frenet, X, a)
+    Y = np.where(frenet, Y, b)
+    psi = np.where(frenet, psi, c)
+    return np.stack([X, Y, psi, np.array([i.v_mps for i in ini]), np.array([i.r_radps for i in ini]), s0])

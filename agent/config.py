@@ -1,0 +1,54 @@
+"""What one robot is told of the fleet: its path, gains, coordination parameters, initial state and
+neighbours, and the run settings it needs.  The scenario hands one out per robot
+(`sim.scenario.Scenario.robot_config`); nothing else of the scenario reaches a robot."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from agent.faults import FaultSchedule
+from agent.pathfollowing import Gains
+from agent.paths import Path
+
+
+@dataclass(frozen=True)
+class SpeedProfile:
+    """Speed limits and the speed profile (va_hat, vb_hat) of eq. (13), in coordination units."""
+
+    vmin_mps: float
+    vmax_mps: float
+    va_hat: float
+    vb_hat: float
+
+
+@dataclass(frozen=True)
+class NeighbourSpec:
+    """A neighbour as this robot's law needs it: gamma_j = s_j / lambda_j - phi_j (eq. 10), and its s0
+    (the reference for the first message's physics check)."""
+
+    robot: str
+    lam: float
+    phi: float
+    s0: float
+
+
+@dataclass(frozen=True)
+class RobotConfig:
+    robot: str
+    fleet: str
+    path: Path
+    gains: Gains
+    lam: float
+    phi: float
+    speed: SpeedProfile
+    initial_state: tuple[float, ...]  # [X, Y, psiB, v, r, s]
+    neighbours: tuple[NeighbourSpec, ...]
+    dt_s: float
+    duration_s: float
+    record_every: int  # control steps per telemetry sample
+    seed: int  # the root seed (link-fault fates)
+    faults: FaultSchedule | None = None  # the scenario's fault plan; None: none
+
+    @property
+    def neighbour_ids(self) -> tuple[str, ...]:
+        return tuple(nb.robot for nb in self.neighbours)

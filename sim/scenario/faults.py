@@ -1,0 +1,316 @@
+"""The scenario's [faults] table, read once into the fault plan (`agent.faults.FaultSchedule`: link
+faults, node faults and the robots' failure-handling settings) that every engine and process takes.
+
+The `[faults]` table of a scenario file
+---------------------------------------
+
+Every sub-table is optional; each fault kind is an array of tables.
+
+    [faults.agent]                  # failure handling in every robot (agent.node.NodeOptions)
+    detect_failures = true          # staleness timeout and liveliness decide who is alive
+    stale_timeout_s = 0.5           # a neighbour silent this long leaves the Laplacian row
+    compensate_delay = false        # predict s_j forward from its timestamp
+    liveliness = true               # crashes and restarts are announced at once (Zenoh liveliness);
+                                    # false: only the staleness timeout finds a dead neighbour
+
+    [[faults.delay]]                # netem's delay TIME JITTER distribution ...
+    start_s = 0.0                   # window [start_s, end_s); defaults 0 and forever
+    end_s = 30.0
+    links = "all"                   # or link = "r1->r2", or links = ["r1->r2", "r2<->r3"]
+    delay_s = 0.05                  # constant part
+    jitter_s = 0.01                 # spread of the random part (0: none)
+    distribution = "uniform"        # uniform: +U(-jitter, jitter); normal: +N(0, jitter^2);
+                                    # exponential: +Exp(mean jitter).  The total is clipped at 0.
+
+    [[faults.loss]]                 # Bernoulli loss: each message lost with probability p
+    p = 0.3
+
+    [[faults.gilbert_elliott]]      # netem's loss gemodel p r 1-h 1-k
+    p = 0.05                        # P(good -> bad) per message
+    r = 0.2                         # P(bad -> good) per message (default 1 - p)
+    1-h = 1.0                       # loss probability in the bad state (default 1)
+    1-k = 0.0                       # loss probability in the good state (default 0)
+
+    [[faults.duplicate]]            # each message delivered twice with probability p
+    p = 0.1                         # (the copy draws its own delay; the receiver drops it as a replay)
+
+    [[faults.reorder]]              # with probability p a message is held back hold_s more, so
+    p = 0.1                         # those sent after it overtake it (netem instead sends the
+    hold_s = 0.05                   # chosen ones early; holding back needs no delay to reorder)
+
+    [[faults.cut]]                  # the links carry nothing during the window
+    links = ["r1<->r2"]
+
+    [[faults.partition]]            # a cut of every link between groups (Jepsen's grudge)
+    shape = "halves"                # halves: robots in topology order split at N // 2
+    start_s = 10.0                  # isolate: robot = "r2" hears and is heard by no one
+    end_s = 30.0                    # bridge: halves, with bridge = "r3" (default: the first of
+                                    #   the second half) linked to both sides
+                                    # groups: groups = [["r1", "r2"], ["r3", "r4"]]; a robot in
+                                    #   no group is isolated
+
+    [[faults.switching]]            # switching topology: edges on and off over time; during the
+    start_s = 0.0                   # window, each listed edge is cut whenever it is off
+    period_s = 4.0                  # periodic: an edge is on when (t - phase_s) mod period_s < on_s
+    on_s = 1.0
+    edges = [{ link = "r1<->r2", phase_s = 0.0 }, { link = "r2<->r3", phase_s = 1.0 }]
+    # or listed intervals, per edge:  edges = [{ link = "r1<->r2", on = [[0.0, 5.0], [10.0, 15.0]] }]
+
+    [[faults.crash]]                # crash-stop at at_s
+    robot = "r2"
+    at_s = 20.0
+
+    [[faults.restart]]              # restart a crashed robot at at_s
+    robot = "r2"
+    at_s = 30.0
+    state = "fresh"                 # fresh: from its initial state; resume: from the crashed state
+
+    [[faults.pause]]                # the robot stops for the window, then resumes its state
+    robot = "r3"
+    start_s = 20.0
+    end_s = 25.0
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any, Sequence
+
+from agent.faults import (DISTRIBUTIONS, INF, RESTART_STATES, SHAPES, AgentSettings, Crash, Cut, Delay,
+                          Duplicate, FaultSchedule, GilbertElliott, Link, Links, Loss, Pause, Reorder, Restart,
+                          SwitchedEdge, Switching, Window, bridge, groups_cut, halves, isolate, parse_link)
+from topology.fields import Errors, Table
+
+
+def _window(t: Table, *, require_end: bool = False) -> Window:
+    start = t.number("start_s", 0.0, nonnegative=True)
+    end = t.number("end_s", nonnegative=True) if require_end else t.number("end_s", INF, nonnegative=True)
+    if not isinstance(end, float):
+        end = INF
+    if isinstance(start, float) and not end > start:
+        t.errors.add(t.field("end_s"), f"must be after start_s = {start:g}, got {end:g}")
+    return Window(start if isinstance(start, float) else 0.0, end)
+
+
+def _links_value(t: Table, key: str, value: Any, robots: Sequence[str]) -> frozenset[Link] | None:
+    specs = [value] if isinstance(value, str) else value if isinstance(value, list) else None
+    if specs is None or not all(isinstance(s, str) for s in specs):
+        t.errors.add(t.field(key), "expected 'A->B', 'A<->B', a list of those, or \"all\"")
+        return frozenset()
+    if specs == ["all"]:
+        return None
+    out: set[Link] = set()
+    known = set(robots)
+    for i, s in enumerate(specs):
+        f = t.field(key) + (f"[{i}]" if isinstance(value, list) else "")
+        try:
+            links = parse_link(s)
+        except ValueError as exc:
+            t.errors.add(f, str(exc))
+            continue
+        bad = sorted({r for l in links for r in l} - known)
+        if bad:
+            t.errors.add(f, f"no robot {bad[0]!r} in this scenario (robots: {', '.join(robots)})")
+            continue
+        out |= links
+    return frozenset(out)
+
+
+def _selector(t: Table, robots: Sequence[str], *, default_all: bool = True) -> Links:
+    if t.has("link") and t.has("links"):
+        t.errors.add(t.field("links"), "give either link or links, not both")
+    for key in ("link", "links"):
+        if t.has(key):
+            return Links(_links_value(t, key, t.raw(key), robots))
+    if not default_all:
+        t.errors.add(t.field("links"), "missing (give link or links)")
+        return Links(frozenset())
+    return Links(None)
+
+
+def _probability(t: Table, key: str, default: Any = None) -> float:
+    p = t.number(key) if default is None else t.number(key, default)
+    if isinstance(p, float) and math.isfinite(p) and not 0.0 <= p <= 1.0:
+        t.errors.add(t.field(key), f"must be a probability in [0, 1], got {p:g}")
+    return p
+
+
+def _robot(t: Table, robots: Sequence[str], key: str = "robot") -> str:
+    r = t.string(key)
+    if isinstance(r, str) and r and r not in robots:
+        t.errors.add(t.field(key), f"no robot {r!r} in this scenario (robots: {', '.join(robots)})")
+    return r
+
+
+def _entries(top: Table, key: str) -> list[Table]:
+    raw = top.raw(key, [])
+    if isinstance(raw, dict):
+        raw = [raw]
+    if not isinstance(raw, list):
+        top.errors.add(top.field(key), "expected an array of tables ([[faults." + key + "]])")
+        return []
+    return [Table(x, f"{top.field(key)}[{i}]", top.errors) for i, x in enumerate(raw)]
+
+
+def parse_faults(table: Table, robots: Sequence[str]) -> FaultSchedule | None:
+    """Read a [faults] table against the scenario's robots; problems go to table.errors
+    (one line each, 'FILE: faults.KIND[i].FIELD: message').  None if anything was wrong."""
+    errors = table.errors
+    n0 = len(errors.problems)
+    robots = tuple(robots)
+
+    a = table.table("agent", required=False)
+    agent = AgentSettings(a.boolean("detect_failures", True), a.number("stale_timeout_s", 0.5, positive=True),
+                          a.boolean("compensate_delay", False), a.boolean("liveliness", True))
+    a.finish()
+
+    delays = []
+    for t in _entries(table, "delay"):
+        w, links = _window(t), _selector(t, robots)
+        d = t.number("delay_s", 0.0, nonnegative=True)
+        j = t.number("jitter_s", 0.0, nonnegative=True)
+        dist = t.string("distribution", "uniform" if t.has("jitter_s") else "none", choices=DISTRIBUTIONS)
+        t.finish()
+        delays.append(Delay(w, links, d, j, dist))
+
+    losses = []
+    for t in _entries(table, "loss"):
+        w, links = _window(t), _selector(t, robots)
+        p = _probability(t, "p")
+        t.finish()
+        losses.append(Loss(w, links, p))
+
+    bursts = []
+    for t in _entries(table, "gilbert_elliott"):
+        w, links = _window(t), _selector(t, robots)
+        p = _probability(t, "p")
+        r = _probability(t, "r", 1.0 - p if isinstance(p, float) and math.isfinite(p) else 1.0)
+        h = _probability(t, "1-h", 1.0)
+        k = _probability(t, "1-k", 0.0)
+        t.finish()
+        bursts.append(GilbertElliott(w, links, p, r, h, k))
+
+    dups = []
+    for t in _entries(table, "duplicate"):
+        w, links = _window(t), _selector(t, robots)
+        p = _probability(t, "p")
+        t.finish()
+        dups.append(Duplicate(w, links, p))
+
+    reorders = []
+    for t in _entries(table, "reorder"):
+        w, links = _window(t), _selector(t, robots)
+        p = _probability(t, "p")
+        hold = t.number("hold_s", positive=True)
+        t.finish()
+        reorders.append(Reorder(w, links, p, hold))
+
+    cuts = []
+    for t in _entries(table, "cut"):
+        w, links = _window(t), _selector(t, robots, default_all=False)
+        t.finish()
+        cuts.append(Cut(w, links, "cut"))
+
+    for t in _entries(table, "partition"):
+        w = _window(t)
+        shape = t.string("shape", choices=SHAPES)
+        cut: frozenset[Link] = frozenset()
+        label = f"partition {shape}"
+        if shape == "halves":
+            cut = halves(robots)
+        elif shape == "isolate":
+            r = _robot(t, robots)
+            if r in robots:
+                cut = isolate(robots, r)
+                label += f" {r}"
+        elif shape == "bridge":
+            via = _robot(t, robots, "bridge") if t.has("bridge") else None
+            if via is None or via in robots:
+                cut = bridge(robots, via)
+                label += f" {via}" if via else ""
+        elif shape == "groups":
+            groups = t.array("groups")
+            ok = isinstance(groups, list) and all(isinstance(g, list) and all(isinstance(r, str) for r in g)
+                                                  for g in groups) and groups
+            if not ok:
+                errors.add(t.field("groups"), "expected an array of arrays of robot ids")
+            else:
+                seen: set[str] = set()
+                for gi, g in enumerate(groups):
+                    for r in g:
+                        if r not in robots:
+                            errors.add(f"{t.field('groups')}[{gi}]", f"no robot {r!r} in this scenario")
+                        elif r in seen:
+                            errors.add(f"{t.field('groups')}[{gi}]", f"robot {r!r} is in two groups")
+                        seen.add(r)
+                cut = groups_cut(robots, groups)
+        t.finish()
+        cuts.append(Cut(w, Links(cut), label))
+
+    switching = []
+    for t in _entries(table, "switching"):
+        w = _window(t)
+        periodic = t.has("period_s") or t.has("on_s")
+        period = t.number("period_s", positive=True) if periodic else 0.0
+        on_s = t.number("on_s", positive=True) if periodic else 0.0
+        if periodic and isinstance(period, float) and isinstance(on_s, float) and on_s > period:
+            errors.add(t.field("on_s"), f"must not exceed period_s = {period:g}, got {on_s:g}")
+        edges = []
+        raw = t.array("edges")
+        if isinstance(raw, list) and not raw:
+            errors.add(t.field("edges"), "must list at least one edge")
+        for i, e in enumerate(raw if isinstance(raw, list) else []):
+            et = Table(e, f"{t.field('edges')}[{i}]", errors)
+            sel = _selector(et, robots, default_all=False).links or frozenset()
+            if periodic:
+                phase = et.number("phase_s", 0.0)
+                edges.append(SwitchedEdge(sel, None, phase))
+            else:
+                on = et.array("on")
+                iv = []
+                for k, pair in enumerate(on if isinstance(on, list) else []):
+                    if (not isinstance(pair, list) or len(pair) != 2
+                            or not all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in pair)
+                            or not pair[1] > pair[0]):
+                        errors.add(f"{et.field('on')}[{k}]", "expected [start_s, end_s] with end_s > start_s")
+                    else:
+                        iv.append((float(pair[0]), float(pair[1])))
+                edges.append(SwitchedEdge(sel, tuple(iv)))
+            et.finish()
+        t.finish()
+        switching.append(Switching(w, tuple(edges), period, on_s))
+
+    crashes = []
+    for t in _entries(table, "crash"):
+        crashes.append(Crash(_robot(t, robots), t.number("at_s", nonnegative=True)))
+        t.finish()
+    restarts = []
+    for t in _entries(table, "restart"):
+        restarts.append(Restart(_robot(t, robots), t.number("at_s", nonnegative=True),
+                                t.string("state", "fresh", choices=RESTART_STATES)))
+        t.finish()
+    pauses = []
+    for t in _entries(table, "pause"):
+        r = _robot(t, robots)
+        pauses.append(Pause(r, _window(t, require_end=True)))
+        t.finish()
+    table.finish()
+    if len(errors.problems) > n0:
+        return None
+    sched = FaultSchedule(tuple(delays), tuple(losses), tuple(bursts), tuple(dups), tuple(reorders), tuple(cuts),
+                          tuple(switching), tuple(crashes), tuple(restarts), tuple(pauses), agent, table.data)
+    _check_lives(sched, errors, table.where)
+    return None if len(errors.problems) > n0 else sched
+
+
+def _check_lives(sched: FaultSchedule, errors: Errors, where: str) -> None:
+    """Each robot's life must make sense: crash when up, restart when crashed, pause when up."""
+    state: dict[str, str] = {}
+    for ch in sched.node_changes():
+        cur = state.get(ch.robot, "up")
+        need = {"crash": "up", "restart": "crashed", "pause": "up", "unpause": "paused"}[ch.kind]
+        if cur != need:
+            kind = "pause" if ch.kind == "unpause" else ch.kind
+            errors.add(f"{where}.{kind}", f"{ch.robot} cannot {ch.kind} at t = {ch.t:g} s: it is {cur} then")
+            return
+        state[ch.robot] = {"crash": "crashed", "restart": "up", "pause": "paused", "unpause": "up"}[ch.kind]
