@@ -14,38 +14,25 @@ A message published at tick n with delay d is due at t_n + d and delivered at
 the first poll at or after that time: with a lockstep runner that polls every
 robot before stepping any, even d = 0 arrives one tick later, as in the fleet.
 
-Every injected fault is logged as an event (t, kind, robot, detail), robot
-being the receiver (the fault sits on its receive path):
-
-    drop       "r1->r2 seq=12 loss" | "... burst"
-    delay      "r1->r2 seq=12 0.050000"            (only when the delay is not 0)
-    duplicate  "r1->r2 seq=12"
-    reorder    "r1->r2 seq=12 held 0.050000"
-    cut        "r1->r2 partition halves" / uncut "r1->r2"   (when a link's state changes)
-    overflow   "r1->r2 36"                           (oldest messages lost from a full ring)
+The faults are applied on each receiver's side by `agent.linkfaults.LinkFaultReceiver`, the very
+code on a fleet robot's receive path, with the fate drawn at the send.  Every injected fault is
+logged as one event (t, kind, robot, detail), robot being the receiver (`agent.linkfaults.
+PerMessageLog`), and so is each overflow of a ring, "r1->r2 36" (oldest messages lost).
 """
 
 from __future__ import annotations
 
-import heapq
 from typing import Callable
 
 import msgpack
 
-from agent.faults import FaultSchedule, LinkChannel, link_name, links_of
+from agent.faults import FaultSchedule, links_of
+from agent.linkfaults import LinkFaultReceiver, PerMessageLog
 from agent.messages import MAX_S_BYTES
 from agent.transport import RING_CAPACITY, Inbound
 from topology.graph import Topology
 
 Event = tuple[float, str, str, str]
-DUE_TOL = 1e-9
-
-
-def _seq(payload: bytes) -> str:
-    try:
-        return str(msgpack.unpackb(payload, raw=False).get("seq"))
-    except Exception:
-        return "?"
 
 
 class SimTransport:
@@ -85,21 +72,17 @@ class SimNetwork:
     def __init__(self, topology: Topology, schedule: FaultSchedule, seed: int, *,
                  liveliness: bool = True, ring_capacity: int = RING_CAPACITY) -> None:
         self.topology = topology
-        self.schedule = schedule
         self.liveliness = liveliness
         self.ring_capacity = ring_capacity
         self.now_s = 0.0
         self.events: list[Event] = []
         self.neighbours = {r: topology.neighbours(r) for r in topology.robots}
-        self.channels = {link: LinkChannel(schedule, link, seed) for link in links_of(topology.edges)}
-        self._watch_cuts = bool(schedule.cuts or schedule.switching)
-        self._cut = {link: False for link in self.channels}
-        self._queues: dict[str, list[tuple[float, int, str, bytes]]] = {r: [] for r in topology.robots}
-        self._k = 0
+        report = PerMessageLog(self.log)
+        self.receivers = {r: LinkFaultReceiver(schedule, seed, r, self.neighbours[r], report)
+                          for r in topology.robots}
+        self.links = links_of(topology.edges)  # the order in which cut changes are logged
         self.up = {r: True for r in topology.robots}
         self.endpoints: dict[str, SimTransport] = {}
-        self.sent = 0
-        self.delivered = 0
 
     def log(self, t: float, kind: str, robot: str, detail: str) -> None:
         self.events.append((t, kind, robot, detail))
@@ -117,23 +100,17 @@ class SimNetwork:
     def advance(self, t: float) -> None:
         """Set the virtual time; log every link whose cut state changes at t."""
         self.now_s = t
-        if not self._watch_cuts:
-            return
-        for link in self.channels:
-            cut = self.schedule.is_cut(link, t)
-            if cut != self._cut[link]:
-                self._cut[link] = cut
-                if cut:
-                    self.log(t, "cut", link[1], f"{link_name(link)} {self.schedule.cut_label(link, t)}")
-                else:
-                    self.log(t, "uncut", link[1], link_name(link))
+        for sender, receiver in self.links:
+            rx = self.receivers[receiver]
+            if rx.watches_cuts:
+                rx.watch(sender, t)
 
     def set_up(self, robot: str, up: bool) -> None:
         """A robot's process stops (crash) or starts again (restart).  What was in flight to a
         stopped process is gone; its neighbours hear of it through liveliness, if enabled."""
         self.up[robot] = up
         if not up:
-            self._queues[robot].clear()
+            self.receivers[robot].clear()
             ep = self.endpoints.pop(robot, None)
             if ep is not None:
                 ep.close()
@@ -145,36 +122,14 @@ class SimNetwork:
 
     # -- messages ----------------------------------------------------------------------------
     def send(self, sender: str, payload: bytes) -> None:
-        t = self.now_s
-        self.sent += 1
+        """On every link from sender to a running neighbour, the message meets its fate now."""
         for j in self.neighbours[sender]:
-            if not self.up[j]:
-                continue  # no process there to receive it
-            link = (sender, j)
-            fate = self.channels[link].fate(t)
-            if fate.cut:
-                continue  # the cut itself is logged when it begins
-            if fate.dropped:
-                self.log(t, "drop", j, f"{link_name(link)} seq={_seq(payload)} {fate.dropped}")
-                continue
-            if len(fate.delays_s) > 1:
-                self.log(t, "duplicate", j, f"{link_name(link)} seq={_seq(payload)}")
-            for d, held in zip(fate.delays_s, fate.held):
-                if held:
-                    self.log(t, "reorder", j, f"{link_name(link)} seq={_seq(payload)} held")
-                if d > 0.0:
-                    self.log(t, "delay", j, f"{link_name(link)} seq={_seq(payload)} {d:.6f}")
-                self._k += 1
-                heapq.heappush(self._queues[j], (t + d, self._k, sender, payload))
+            if self.up[j]:  # else no process there to receive it
+                self.receivers[j].accept(sender, payload, self.now_s)
 
     def deliver(self, robot: str) -> None:
         """Hand robot every message due now, in order of arrival (oldest dropped past the ring)."""
-        q = self._queues[robot]
-        limit = self.now_s + DUE_TOL
-        due: list[tuple[str, bytes]] = []
-        while q and q[0][0] <= limit:
-            _, _, sender, payload = heapq.heappop(q)
-            due.append((sender, payload))
+        due = self.receivers[robot].due(self.now_s)
         if not due:
             return
         counts: dict[str, int] = {}
@@ -188,11 +143,7 @@ class SimNetwork:
             if skip.get(sender, 0) > 0:
                 skip[sender] -= 1
                 continue
-            self.delivered += 1
             if len(payload) > MAX_S_BYTES:
                 inbound.on_oversized(sender)
             else:
                 inbound.on_s(sender, payload)
-
-    def pending(self, robot: str) -> int:
-        return len(self._queues[robot])

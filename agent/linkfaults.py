@@ -1,0 +1,225 @@
+"""The receive side of a robot's links under the fault plan: one implementation for the simulated
+network (`sim.engine.network`) and the fleet's receive path (`agent.faultylink`).
+
+A `LinkFaultReceiver` holds, for every directed link sender -> its robot, the link's `LinkChannel`
+(its generator and Gilbert-Elliott chains), the link's cut state, and one heap of the delayed copies
+of all its links.  `accept` puts one message through its link's fate at time `now` (cut and lost
+messages go no further; each delivered copy, two when duplicated, waits until its delay plus any
+reorder hold has passed); `due(now)` hands back every copy due, in order of due time and then of
+acceptance.  What the faults did is told to a `FaultReport`: `PerMessageLog` logs every fault as
+one event (the networked simulator), `Tallies` aggregates them per link and kind over AGGREGATE_S
+simulated seconds (the fleet, where one event per message would flood the events topic).
+"""
+
+from __future__ import annotations
+
+import heapq
+from dataclasses import dataclass
+from typing import Callable, Protocol, Sequence
+
+import msgpack
+
+from agent.faults import FaultSchedule, Link, LinkChannel, link_name
+
+AGGREGATE_S = 1.0  # simulated seconds per aggregated fault event (Tallies)
+DUE_TOL_S = 1e-9  # a copy due within this of now is due now
+Emit = Callable[[float, str, str, str], None]  # (t, kind, robot, detail)
+
+
+def payload_seq(payload: bytes) -> int | None:
+    """The seq field of an s message, or None if it has none (the node judges the message itself)."""
+    try:
+        seq = msgpack.unpackb(payload, raw=False).get("seq")
+    except Exception:
+        return None
+    return seq if isinstance(seq, int) and not isinstance(seq, bool) else None
+
+
+class FaultReport(Protocol):
+    def drop(self, t: float, link: Link, seq: int | None, reason: str) -> None: ...
+    def duplicate(self, t: float, link: Link, seq: int | None) -> None: ...
+    def held(self, t: float, link: Link, seq: int | None) -> None: ...
+    def delay(self, t: float, link: Link, seq: int | None, delay_s: float) -> None: ...
+    def cut(self, t: float, link: Link, label: str) -> None: ...
+    def uncut(self, t: float, link: Link) -> None: ...
+
+
+class LinkFaultReceiver:
+    """Every directed link sender -> `robot`, with the faults of `schedule` applied."""
+
+    def __init__(self, schedule: FaultSchedule, seed: int, robot: str, senders: Sequence[str],
+                 report: FaultReport) -> None:
+        self.schedule = schedule
+        self.robot = robot
+        self.report = report
+        self.channels = {j: LinkChannel(schedule, (j, robot), seed) for j in senders}
+        self._cut = {j: False for j in self.channels}
+        self.watches_cuts = bool(schedule.cuts or schedule.switching)
+        self._heap: list[tuple[float, int, str, bytes]] = []
+        self._k = 0
+        self.counts = {"received": 0, "cut": 0, "dropped": 0, "duplicated": 0, "delayed": 0, "held": 0,
+                       "delivered": 0}
+
+    def accept(self, sender: str, payload: bytes, now: float) -> None:
+        """One message from `sender`, put through its link's fate at `now`."""
+        link = (sender, self.robot)
+        self.counts["received"] += 1
+        fate = self.channels[sender].fate(now)
+        if fate.cut:
+            self.counts["cut"] += 1  # the cut itself is reported when it begins
+            return
+        seq = payload_seq(payload)
+        if fate.dropped:
+            self.counts["dropped"] += 1
+            self.report.drop(now, link, seq, fate.dropped)
+            return
+        if len(fate.delays_s) > 1:
+            self.counts["duplicated"] += 1
+            self.report.duplicate(now, link, seq)
+        for d, held in zip(fate.delays_s, fate.held):
+            if held:
+                self.counts["held"] += 1
+                self.report.held(now, link, seq)
+            if d > 0.0:
+                self.counts["delayed"] += 1
+                self.report.delay(now, link, seq, d)
+            self._k += 1
+            heapq.heappush(self._heap, (now + d, self._k, sender, payload))
+
+    def due(self, now: float) -> list[tuple[str, bytes]]:
+        """(sender, payload) of every copy due at `now`, in order of due time, then of acceptance."""
+        limit = now + DUE_TOL_S
+        q = self._heap
+        out = []
+        while q and q[0][0] <= limit:
+            _, _, sender, payload = heapq.heappop(q)
+            out.append((sender, payload))
+        self.counts["delivered"] += len(out)
+        return out
+
+    def clear(self) -> None:
+        """Nothing in flight any more (the receiving process is gone)."""
+        self._heap.clear()
+
+    def watch(self, sender: str, now: float) -> None:
+        """Report the link sender -> robot if its cut state changed by `now`."""
+        link = (sender, self.robot)
+        cut = self.schedule.is_cut(link, now)
+        if cut != self._cut[sender]:
+            self._cut[sender] = cut
+            if cut:
+                self.report.cut(now, link, self.schedule.cut_label(link, now))
+            else:
+                self.report.uncut(now, link)
+
+    def watch_all(self, now: float) -> None:
+        if self.watches_cuts:
+            for j in self._cut:
+                self.watch(j, now)
+
+
+class PerMessageLog:
+    """Every fault as one event (t, kind, receiver, detail), as the networked simulator logs them:
+
+        drop       "r1->r2 seq=12 loss" | "... burst"
+        delay      "r1->r2 seq=12 0.050000"            (only when the delay is not 0)
+        duplicate  "r1->r2 seq=12"
+        reorder    "r1->r2 seq=12 held"
+        cut        "r1->r2 partition halves" / uncut "r1->r2"   (when a link's state changes)
+    """
+
+    def __init__(self, emit: Emit) -> None:
+        self.emit = emit
+
+    @staticmethod
+    def _msg(link: Link, seq: int | None) -> str:
+        return f"{link_name(link)} seq={'?' if seq is None else seq}"
+
+    def drop(self, t: float, link: Link, seq: int | None, reason: str) -> None:
+        self.emit(t, "drop", link[1], f"{self._msg(link, seq)} {reason}")
+
+    def duplicate(self, t: float, link: Link, seq: int | None) -> None:
+        self.emit(t, "duplicate", link[1], self._msg(link, seq))
+
+    def held(self, t: float, link: Link, seq: int | None) -> None:
+        self.emit(t, "reorder", link[1], f"{self._msg(link, seq)} held")
+
+    def delay(self, t: float, link: Link, seq: int | None, delay_s: float) -> None:
+        self.emit(t, "delay", link[1], f"{self._msg(link, seq)} {delay_s:.6f}")
+
+    def cut(self, t: float, link: Link, label: str) -> None:
+        self.emit(t, "cut", link[1], f"{link_name(link)} {label}")
+
+    def uncut(self, t: float, link: Link) -> None:
+        self.emit(t, "uncut", link[1], link_name(link))
+
+
+@dataclass
+class _Tally:
+    """Faults of one kind on one link since `since`."""
+
+    since: float
+    count: int = 0
+    first_seq: int | None = None
+    last_seq: int | None = None
+    total_s: float = 0.0
+    max_s: float = 0.0
+
+    def add(self, seq: int | None, value_s: float = 0.0) -> None:
+        self.count += 1
+        if seq is not None:
+            self.first_seq = seq if self.first_seq is None else self.first_seq
+            self.last_seq = seq
+        self.total_s += value_s
+        self.max_s = max(self.max_s, value_s)
+
+
+class Tallies:
+    """Faults aggregated per link, kind and drop reason: one event per AGGREGATE_S simulated seconds, with
+    the count, the first and last sequence numbers and, for delays, the mean and largest delay.  A link's
+    cut and uncut are reported once each, when its state changes."""
+
+    def __init__(self, emit: Emit) -> None:
+        self.emit = emit
+        self._tallies: dict[tuple[Link, str, str], _Tally] = {}
+
+    def _add(self, t: float, link: Link, kind: str, reason: str, seq: int | None, value_s: float = 0.0) -> None:
+        key = (link, kind, reason)
+        tally = self._tallies.get(key)
+        if tally is None:
+            tally = self._tallies[key] = _Tally(t)
+        tally.add(seq, value_s)
+
+    def drop(self, t: float, link: Link, seq: int | None, reason: str) -> None:
+        self._add(t, link, "drop", reason, seq)
+
+    def duplicate(self, t: float, link: Link, seq: int | None) -> None:
+        self._add(t, link, "duplicate", "", seq)
+
+    def held(self, t: float, link: Link, seq: int | None) -> None:
+        self._add(t, link, "reorder", "held", seq)
+
+    def delay(self, t: float, link: Link, seq: int | None, delay_s: float) -> None:
+        self._add(t, link, "delay", "", seq, delay_s)
+
+    def cut(self, t: float, link: Link, label: str) -> None:
+        self.emit(t, "cut", link[1], f"{link_name(link)} {label}")
+
+    def uncut(self, t: float, link: Link) -> None:
+        self.emit(t, "uncut", link[1], link_name(link))
+
+    def flush(self, now: float, force: bool = False) -> None:
+        """Emit every tally older than AGGREGATE_S (all of them with force)."""
+        for key in [k for k, t in self._tallies.items() if force or now - t.since >= AGGREGATE_S]:
+            tally = self._tallies.pop(key)
+            link, kind, reason = key
+            seqs = f"seq={tally.first_seq}..{tally.last_seq}" if tally.first_seq is not None else "seq=?"
+            detail = f"{link_name(link)} {seqs} x{tally.count}"
+            if kind == "drop":
+                detail += f" {reason}"
+            elif kind == "delay":
+                detail += f" mean {tally.total_s / tally.count:.6f} max {tally.max_s:.6f}"
+            elif kind == "reorder":
+                detail += " held"
+            detail += f" (aggregated over {now - tally.since:.3g} s from t = {tally.since:.3f})"
+            self.emit(tally.since, kind, link[1], detail)
