@@ -55,6 +55,28 @@ def epoch_key(fleet: str) -> str:
     return f"pathsync/{fleet}/epoch"
 
 
+def done_key(fleet: str) -> str:
+    """Where a compose fleet's recorder says the run directory is written (the router exits on it)."""
+    return f"pathsync/{fleet}/done"
+
+
+def all_keys(fleet: str) -> str:
+    """Every key of the fleet (recorders, access control)."""
+    return f"pathsync/{fleet}/**"
+
+
+def all_s_keys(fleet: str) -> str:
+    return s_key(fleet, "*")
+
+
+def all_telemetry_keys(fleet: str) -> str:
+    return telemetry_key(fleet, "*")
+
+
+def all_alive_keys(fleet: str) -> str:
+    return alive_key(fleet, "*")
+
+
 def robot_of_key(key: str) -> str:
     """The robot segment of pathsync/<fleet>/<robot>/s or pathsync/<fleet>/alive/<robot>."""
     parts = key.split("/")

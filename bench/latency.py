@@ -46,6 +46,7 @@ def probe(endpoint: str, mode: str, fleet: str, out: str, listen: str | None) ->
     import zenoh
 
     sys.path.insert(0, str(REPO))
+    from agent.messages import all_s_keys
     from agent.zconfig import zenoh_config
 
     rows: list[tuple[str, int, int]] = []
@@ -63,7 +64,7 @@ def probe(endpoint: str, mode: str, fleet: str, out: str, listen: str | None) ->
     conf = zenoh_config(mode, connect=[endpoint] if endpoint else [], listen=[listen] if listen else [])
     with zenoh.open(conf) as session:
         # on the receive thread itself (indirect=False): no hand-off to a Python thread in between
-        sub = session.declare_subscriber(f"pathsync/{fleet}/*/s", zenoh.handlers.Callback(on_sample, indirect=False))
+        sub = session.declare_subscriber(all_s_keys(fleet), zenoh.handlers.Callback(on_sample, indirect=False))
         print("probe ready", flush=True)
         while not stop:
             time.sleep(0.05)

@@ -29,7 +29,8 @@ import yaml
 from agent.zconfig import EXTRA_ENV, zenoh_config
 from fleetutil import read_json
 from sim.docker.compose import ComposeOptions, compose_spec
-from sim.docker.secrets import SECRETS_MOUNT, done_key, service_secrets, write_secrets
+from agent.messages import done_key
+from sim.docker.secrets import SECRETS_MOUNT, service_secrets, write_secrets
 from sim.fleet.launcher import free_port
 from sim.scenario import load_scenario
 from sim.fleet.secure import MONITOR, access_control

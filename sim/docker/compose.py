@@ -42,6 +42,7 @@ from typing import Any
 
 import tomli_w
 
+from agent.messages import done_key
 from sim.args import positive
 from sim.scenario import Scenario
 from topology.fields import InputError, Problem
@@ -142,7 +143,7 @@ def compose_spec(sc: Scenario, opts: ComposeOptions = ComposeOptions(), out_dir:
     scenario_mount = [{"source": "scenario", "target": SCENARIO_IN_CONTAINER}]
     after_router = {"router": {"condition": "service_healthy"}}
     router = base(["pathsync", "router", "--listen", f"{scheme}/0.0.0.0:{opts.router_port}",
-                   "--exit-on", f"pathsync/{sc.fleet}/done"], "listening")
+                   "--exit-on", done_key(sc.fleet)], "listening")
     router["build"] = {"context": _rel(opts.build_context, out_dir), "network": "none",
                        "args": {"BASE_IMAGE": f"${{{BASE_IMAGE_VAR}:-{BASE_IMAGE}}}"}}
     recorder = base(["pathsync", "record-run", SCENARIO_IN_CONTAINER, "--connect", router_ep,

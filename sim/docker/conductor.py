@@ -37,7 +37,7 @@ from typing import Any
 
 import msgpack
 
-from agent.messages import epoch_key, robot_of_key
+from agent.messages import done_key, epoch_key, robot_of_key
 from agent.lifetime import PARENT_ENV
 from agent.zconfig import EXTRA_ENV, zenoh_config
 from sim.args import positive
@@ -58,10 +58,6 @@ OUTPUTS = ("recording.mcap", "timeseries.csv", "events.csv", "metrics.json", "me
 
 class RunError(RuntimeError):
     """The compose fleet could not be run."""
-
-
-def done_key(fleet: str) -> str:
-    return f"pathsync/{fleet}/done"
 
 
 def read_host_faults(d: Path) -> list[tuple[float, str, str, str]]:

@@ -35,6 +35,7 @@ from pathlib import Path
 from typing import Any
 
 from agent.zconfig import EXTRA_ENV
+from agent.messages import done_key
 from sim.scenario import Scenario
 from sim.fleet.secure import (CA_FILE, DICTIONARY_FILE, MONITOR, RECORDER, ROUTER, SERVER_CERT_FILE, SERVER_KEY_FILE,
                         _write_private, make_certificates, plan, robot_user)
@@ -43,10 +44,6 @@ from topology.fields import InputError, Problem
 SECRETS_MOUNT = "/run/secrets"  # where compose mounts file-based secrets in a container
 ROUTER_HOSTS = ("router",)  # the router's certificate is valid for its service name
 WHERE = "pathsync compose"
-
-
-def done_key(fleet: str) -> str:
-    return f"pathsync/{fleet}/done"
 
 
 def _refuse(message: str) -> InputError:

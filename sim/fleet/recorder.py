@@ -22,7 +22,7 @@ from typing import Any
 import msgpack
 from mcap.writer import CompressionType, Writer
 
-from agent.messages import Drop, decode_s, robot_of_key
+from agent.messages import Drop, all_alive_keys, all_keys, decode_s, robot_of_key
 from agent.lifetime import die_with_parent
 from agent.zconfig import zenoh_config
 
@@ -196,8 +196,8 @@ def run_recorder(fleet: str, connect: list[str], out: str, *, mode: str = "clien
             conf = zenoh_config(mode, connect=connect, listen=listen or (), connect_retry=connect_retry)
             with zenoh.open(conf) as session:
                 # thousands of samples a second: queued by Zenoh, drained here in batches, no callback each
-                sub = session.declare_subscriber(f"pathsync/{fleet}/**", zenoh.handlers.FifoChannel(QUEUE))
-                live = session.liveliness().declare_subscriber(f"pathsync/{fleet}/alive/*", on_alive, history=True)
+                sub = session.declare_subscriber(all_keys(fleet), zenoh.handlers.FifoChannel(QUEUE))
+                live = session.liveliness().declare_subscriber(all_alive_keys(fleet), on_alive, history=True)
                 print("recorder ready", flush=True)
 
                 def drain() -> None:

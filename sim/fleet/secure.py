@@ -37,7 +37,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from agent.messages import alive_key, epoch_key, events_key, s_key, telemetry_key
+from agent.messages import all_keys, alive_key, epoch_key, events_key, s_key, telemetry_key
 from agent.zconfig import EXTRA_ENV
 from sim.scenario import Scenario
 
@@ -96,7 +96,7 @@ def access_control(sc: Scenario, monitor_puts: tuple[str, ...] = ()) -> dict[str
         subjects.append({"id": user, "usernames": [user]})
         policies.append({"id": user, "rules": [r["id"] for r in own], "subjects": [user]})
 
-    everything = [f"pathsync/{f}/**"]
+    everything = [all_keys(f)]
     for robot in sc.robot_ids:
         u = robot_user(robot)
         nb = list(sc.topology.neighbours(robot))
