@@ -281,6 +281,16 @@ class NodeChange:
     state: str = ""
 
 
+# At one time: an unpause and a restart come before a crash and a pause, so that a window that ends
+# where another begins (pause [10, 20), pause [20, 30); restart at 30, crash at 30) is one valid life.
+NODE_CHANGE_ORDER = {"unpause": 0, "restart": 1, "crash": 2, "pause": 3}
+
+
+def order_changes(changes: Iterable[NodeChange]) -> list[NodeChange]:
+    """Node changes in the order they are applied: by time, then NODE_CHANGE_ORDER, then robot."""
+    return sorted(changes, key=lambda e: (e.t, NODE_CHANGE_ORDER[e.kind], e.robot))
+
+
 @dataclass(frozen=True)
 class AgentSettings:
     detect_failures: bool = True
@@ -410,8 +420,7 @@ class FaultSchedule:
         ev += [NodeChange(r.at_s, "restart", r.robot, r.state) for r in self.restarts]
         for p in self.pauses:
             ev += [NodeChange(p.window.start_s, "pause", p.robot), NodeChange(p.window.end_s, "unpause", p.robot)]
-        order = {"unpause": 0, "restart": 1, "crash": 2, "pause": 3}
-        return sorted(ev, key=lambda e: (e.t, order[e.kind], e.robot))
+        return order_changes(ev)
 
 
 class LinkChannel:

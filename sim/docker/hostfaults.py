@@ -32,6 +32,7 @@ from typing import Any, Sequence
 from agent.faults import NodeChange
 from sim.docker.conductor import EPOCH_FILE, HOST_FAULTS_FILE
 from sim.args import robot_at
+from sim.engine.nodefaults import apply, planned_changes
 from topology.fields import InputError, Problem
 
 
@@ -62,11 +63,46 @@ def wait_for_epoch(run_dir: Path, since_unix: float, timeout_s: float) -> dict[s
 
 
 def plan(sc, extra_crashes: Sequence[tuple[str, float]] = ()) -> list[NodeChange]:
-    sched = sc.faults
-    changes = list(sched.node_changes()) if sched is not None else []
-    changes += [NodeChange(t, "crash", r) for r, t in extra_crashes]
-    order = {"unpause": 0, "restart": 1, "crash": 2, "pause": 3}
-    return sorted((c for c in changes if c.t <= sc.duration_s), key=lambda c: (c.t, order[c.kind], c.robot))
+    """The scenario's node changes up to its duration, plus `--crash` ones, in the one order."""
+    return planned_changes(sc.faults, sc.duration_s, (NodeChange(t, "crash", r) for r, t in extra_crashes))
+
+
+class DockerFaults:
+    """Node faults on a compose fleet's containers, by the host's docker client (a
+    sim.engine.nodefaults back-end)."""
+
+    def __init__(self, containers: dict[str, str]) -> None:
+        self.containers = containers  # robot -> container id
+
+    def crash(self, ch: NodeChange, t: float) -> str:
+        docker("kill", "--signal", "SIGKILL", self.containers[ch.robot])
+        return "docker kill"
+
+    def pause(self, ch: NodeChange, t: float) -> str:
+        docker("pause", self.containers[ch.robot])
+        return "docker pause"
+
+    def unpause(self, ch: NodeChange, t: float) -> str:
+        cid = self.containers[ch.robot]
+        docker("unpause", cid)
+        docker("kill", "--signal", "SIGCONT", cid)  # the agent learns it was stopped, as after SIGCONT
+        return "docker unpause, SIGCONT"
+
+    def restart(self, ch: NodeChange, t: float) -> str:
+        docker("start", self.containers[ch.robot])
+        return "docker start, fresh" + (" (resume is not supported in compose)" if ch.state == "resume" else "")
+
+
+def container_ids(compose_file: str, project: str | None, robots: Sequence[str]) -> dict[str, str]:
+    """Each robot's container id, looked up once, so that a fault costs one docker call."""
+    base = ["compose", "-f", compose_file, *(["-p", project] if project else [])]
+    ids = {}
+    for robot in sorted(set(robots)):
+        cid = docker(*base, "ps", "-a", "-q", robot)
+        if not cid:
+            raise HostFaultError(f"no container for service {robot!r} in {compose_file}")
+        ids[robot] = cid.splitlines()[0]
+    return ids
 
 
 def run_host_faults(sc, compose_file: str, run_dir: str, *, project: str | None = None, since_unix: float,
@@ -78,13 +114,7 @@ def run_host_faults(sc, compose_file: str, run_dir: str, *, project: str | None 
     d = Path(run_dir)
     e = wait_for_epoch(d, since_unix, timeout_s)
     epoch, k = float(e["epoch_unix"]), float(e["time_scale"])
-    base = ["compose", "-f", compose_file, *(["-p", project] if project else [])]
-    ids = {}
-    for robot in sorted({c.robot for c in changes}):
-        cid = docker(*base, "ps", "-a", "-q", robot)
-        if not cid:
-            raise HostFaultError(f"no container for service {robot!r} in {compose_file}")
-        ids[robot] = cid.splitlines()[0]
+    backend = DockerFaults(container_ids(compose_file, project, [c.robot for c in changes]))
     print(f"compose-faults: epoch {epoch:.3f}, time scale {k:g}: " + ", ".join(f"{c.kind} {c.robot} at {c.t:g} s"
                                                                               for c in changes), flush=True)
     for ch in changes:
@@ -93,23 +123,10 @@ def run_host_faults(sc, compose_file: str, run_dir: str, *, project: str | None 
             time.sleep(delay)
         t = (time.time() - epoch) * k
         t_wall = time.monotonic()
-        cid = ids[ch.robot]
-        if ch.kind == "crash":
-            docker("kill", "--signal", "SIGKILL", cid)
-            detail = "docker kill"
-        elif ch.kind == "pause":
-            docker("pause", cid)
-            detail = "docker pause"
-        elif ch.kind == "unpause":
-            docker("unpause", cid)
-            docker("kill", "--signal", "SIGCONT", cid)  # the agent learns it was stopped, as after SIGCONT
-            detail = "docker unpause, SIGCONT"
-        else:
-            docker("start", cid)
-            detail = "docker start, fresh" + (" (resume is not supported in compose)" if ch.state == "resume" else "")
+        detail = apply(backend, ch, t)
         took = f"{(time.monotonic() - t_wall) * 1000:.0f} ms"
         line = {"t": round(t, 6), "kind": ch.kind, "robot": ch.robot,
-                "detail": f"{detail} {cid[:12]} ({took}) at_s={ch.t:g}"}
+                "detail": f"{detail} {backend.containers[ch.robot][:12]} ({took}) at_s={ch.t:g}"}
         with open(d / HOST_FAULTS_FILE, "a") as fh:
             fh.write(json.dumps(line) + "\n")
         print(f"compose-faults: t = {t:.3f} s: {ch.kind} {ch.robot} ({detail}, {took})", flush=True)

@@ -35,6 +35,7 @@ from agent.messages import Drop
 from agent.node import NodeOptions, RobotNode
 from agent.speed import outside_limits
 from sim.engine.network import Event, SimNetwork
+from sim.engine.nodefaults import NodeFaultQueue, apply, planned_changes
 from sim.scenario import Scenario
 from sim.results.timeseries import COLUMNS, Timeseries
 
@@ -98,23 +99,25 @@ class NetSim:
             node.state = state.copy()
         self.nodes[robot] = node
 
-    def apply(self, ch: NodeChange, t: float) -> None:
-        r = ch.robot
-        if ch.kind == "crash":
-            self.status[r] = "crashed"
-            self.net.log(t, "crash", r, "")
-            self.net.set_up(r, False)
-        elif ch.kind == "restart":
-            self.net.log(t, "restart", r, ch.state)
-            self._start(r, self.nodes[r].state if ch.state == "resume" else None)
-            self.status[r] = "up"
-            self.net.set_up(r, True)
-        elif ch.kind == "pause":
-            self.status[r] = "paused"
-            self.net.log(t, "pause", r, "")
-        elif ch.kind == "unpause":
-            self.status[r] = "up"
-            self.net.log(t, "unpause", r, "")
+    # -- node faults in virtual time (a sim.engine.nodefaults back-end) ------------------------
+    def crash(self, ch: NodeChange, t: float) -> str:
+        self.status[ch.robot] = "crashed"
+        self.net.set_up(ch.robot, False)
+        return ""
+
+    def restart(self, ch: NodeChange, t: float) -> str:
+        self._start(ch.robot, self.nodes[ch.robot].state if ch.state == "resume" else None)
+        self.status[ch.robot] = "up"
+        self.net.set_up(ch.robot, True)
+        return ch.state
+
+    def pause(self, ch: NodeChange, t: float) -> str:
+        self.status[ch.robot] = "paused"
+        return ""
+
+    def unpause(self, ch: NodeChange, t: float) -> str:
+        self.status[ch.robot] = "up"
+        return ""
 
     def run(self, duration_s: float | None = None, *, record_every: int | None = None,
             progress: Callable[[float], None] | None = None) -> NetSimResult:
@@ -129,8 +132,7 @@ class NetSim:
         n_rec = steps // every + 1
         times = np.empty(n_rec)
         cols = {c: np.full((n_rec, len(robots)), np.nan) for c in COLUMNS}
-        changes = list(self.schedule.node_changes())
-        ci = 0
+        changes = NodeFaultQueue(planned_changes(self.schedule))
         out_of_range = 0
         vmin, vmax = sc.speed.vmin_mps, sc.speed.vmax_mps
         k = 0
@@ -138,9 +140,8 @@ class NetSim:
         for n in range(steps + 1):
             t = n * dt
             self.net.advance(t)
-            while ci < len(changes) and changes[ci].t <= t + 1e-9:
-                self.apply(changes[ci], t)
-                ci += 1
+            for ch in changes.due(t):
+                self.net.log(t, ch.kind, ch.robot, apply(self, ch, t))
             running = [r for r in robots if self.status[r] == "up"]
             for r in running:
                 self.net.endpoints[r].poll()
