@@ -101,7 +101,7 @@ def main() -> None:
         ep, mode, fleet, out = args.probe
         sys.exit(probe(ep if ep != "-" else "", mode, fleet, out, args.probe_listen))
     sys.path.insert(0, str(REPO))
-    from sim.fleet.launcher import free_port
+    from sim.fleet.supervisor import free_port
 
     tmp = tempfile.TemporaryDirectory(prefix="latency_") if not args.workdir else None
     work = Path(args.workdir or tmp.name)

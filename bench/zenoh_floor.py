@@ -22,7 +22,7 @@ REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, REPO)
 
 from agent.zconfig import zenoh_config  # noqa: E402
-from sim.fleet.launcher import free_port  # noqa: E402
+from sim.fleet.supervisor import free_port  # noqa: E402
 
 
 def measure(sub_conf, pub_conf, messages: int, period_s: float) -> list[float]:

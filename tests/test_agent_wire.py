@@ -20,7 +20,7 @@ import zenoh
 from agent.messages import SMessage
 from agent.zconfig import zenoh_config
 from fleetutil import pathsync
-from sim.fleet.launcher import free_port
+from sim.fleet.supervisor import free_port
 
 
 def scenario(tmp_path: Path) -> Path:

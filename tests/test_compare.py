@@ -6,7 +6,7 @@ from pathlib import Path
 
 import pytest
 
-import sim.fleet.launcher as launcher
+import sim.fleet.outcome as launcher
 from sim.engine.ideal import simulate
 from sim.scenario import load_scenario
 

@@ -26,7 +26,7 @@ from fleetutil import pathsync
 from sim.docker import health
 from sim.docker.compose import ComposeOptions, compose_spec, render, to_yaml, yaml_scalar
 from sim.docker.hostfaults import plan
-from sim.fleet.launcher import free_port
+from sim.fleet.supervisor import free_port
 from sim.scenario import load_scenario, load_scenario_dict
 from test_cli import assert_no_traceback
 from test_cli import pathsync as pathsync_exe

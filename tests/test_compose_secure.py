@@ -31,7 +31,7 @@ from fleetutil import read_json
 from sim.docker.compose import ComposeOptions, compose_spec
 from agent.messages import done_key
 from sim.docker.secrets import SECRETS_MOUNT, service_secrets, write_secrets
-from sim.fleet.launcher import free_port
+from sim.fleet.supervisor import free_port
 from sim.scenario import load_scenario
 from sim.fleet.secure import MONITOR, access_control
 from test_cli import assert_no_traceback

@@ -23,7 +23,7 @@ import pytest
 
 from fleetutil import REPO, read_json
 from sim.docker.compose import ComposeOptions, compose_spec
-from sim.fleet.launcher import free_port
+from sim.fleet.supervisor import free_port
 from sim.scenario import load_scenario
 from sim.results.timeseries import Timeseries
 

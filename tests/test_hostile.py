@@ -33,7 +33,7 @@ import zenoh
 from agent.messages import SMessage
 from agent.zconfig import zenoh_config
 from fleetutil import pathsync, read_json
-from sim.fleet.launcher import free_port
+from sim.fleet.supervisor import free_port
 from sim.results.metrics import spread
 from sim.results.recording import read_recording
 

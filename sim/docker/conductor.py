@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import asyncio
 import json
+import math
 import os
 import signal
 import sys
@@ -35,18 +36,20 @@ import time
 from pathlib import Path
 from typing import Any
 
-import msgpack
-
-from agent.messages import done_key, epoch_key, robot_of_key
-from agent.lifetime import PARENT_ENV
+from agent.messages import done_key
 from agent.zconfig import EXTRA_ENV, zenoh_config
 from sim.args import positive
+from sim.fleet.monitor import ANNOUNCE_S, EPOCH_LEAD_S, FleetMonitor
+from sim.fleet.outcome import write_fleet_outputs
+from sim.fleet.supervisor import Child, FleetError, Supervisor, cli_command, wait_for_log_line
 from sim.results import rundir
 from sim.results.summary import summary_line
 from sim.scenario import Scenario, load_scenario
 
-EPOCH_LEAD_S = 0.5  # wall seconds between the announcement and the epoch
-ANNOUNCE_S = 0.25
+DONE_REPEAT = 3
+DONE_PAUSE_S = 0.2
+RECORDER_DRAIN_S = 0.3  # wall seconds after the run: what is in flight reaches the recorder
+RECORDER_STOP_S = 10.0  # the recorder may take this long to close its file after SIGTERM
 START_TIMEOUT_S = 180.0  # wall seconds for every robot to come up (containers, Python, Zenoh)
 STOP_WAIT_S = 10.0  # wall seconds, after the duration, for the robots to stop by themselves
 PROGRESS_S = 5.0
@@ -56,7 +59,7 @@ OUTPUTS = ("recording.mcap", "timeseries.csv", "events.csv", "metrics.json", "me
            HOST_FAULTS_FILE)
 
 
-class RunError(RuntimeError):
+class RunError(FleetError):
     """The compose fleet could not be run."""
 
 
@@ -81,130 +84,97 @@ class Conductor:
                  recorder_extra: str | None = None) -> None:
         self.sc, self.d, self.connect, self.k, self.duration = sc, d, connect, time_scale, duration_s
         self.recorder_extra = recorder_extra
-        self.alive: set[str] = set()
-        self.stop = asyncio.Event()
         self.interrupted = ""
         self.epoch: float | None = None
-        self.latest: dict[str, dict[str, Any]] = {}
-
-    def on_alive(self, robot: str, alive: bool) -> None:
-        (self.alive.add if alive else self.alive.discard)(robot)
+        self._main: asyncio.Task | None = None
 
     def _interrupt(self, sig: int) -> None:
         self.interrupted = signal.Signals(sig).name
-        self.stop.set()
+        if self._main is not None:
+            self._main.cancel()
 
-    async def pause(self, s: float) -> None:
-        try:
-            await asyncio.wait_for(self.stop.wait(), s)
-        except asyncio.TimeoutError:
-            pass
-
-    def progress(self, sub) -> None:
-        while (sample := sub.try_recv()) is not None:
-            try:
-                m = msgpack.unpackb(sample.payload.to_bytes(), raw=False)
-            except Exception:
-                continue
-            if isinstance(m, dict):
-                self.latest[robot_of_key(str(sample.key_expr))] = m
-        ts = [m["t"] for m in self.latest.values() if isinstance(m.get("t"), (int, float))]
-        gs = [m["gamma"] for m in self.latest.values() if isinstance(m.get("gamma"), (int, float))]
-        sp = f"{max(gs) - min(gs):.3g}" if len(gs) > 1 else "n/a"
-        print(f"record-run: t = {max(ts, default=0.0):.1f} / {self.duration:g} s, alive {len(self.alive)}/"
-              f"{len(self.sc.robots)}, spread {sp}", flush=True)
+    def progress(self, monitor: FleetMonitor) -> None:
+        t, sp = monitor.status()
+        print(f"record-run: t = {t:.1f} / {self.duration:g} s, alive {len(monitor.alive)}/{len(self.sc.robots)}, "
+              f"spread {'n/a' if math.isnan(sp) else format(sp, '.3g')}", flush=True)
 
     async def run(self) -> dict[str, Any]:
-        import zenoh
-
-        sc, d = self.sc, self.d
         loop = asyncio.get_running_loop()
         for sig in (signal.SIGINT, signal.SIGTERM):
             loop.add_signal_handler(sig, self._interrupt, sig)
-        logs = d / "logs"
+        logs = self.d / "logs"
         logs.mkdir(exist_ok=True)
-        log = logs / "recorder.log"
-        env = dict(os.environ, **{PARENT_ENV: str(os.getpid())})
-        if self.recorder_extra:  # --secure: the child logs in as the recorder, this process as the monitor
-            env[EXTRA_ENV] = self.recorder_extra
-        with open(log, "wb") as fh:
-            recorder = await asyncio.create_subprocess_exec(
-                sys.executable, "-m", "sim.cli", "record", "--fleet", sc.fleet, "--out", str(d / "recording.mcap"),
-                "--connect-retry", *[a for ep in self.connect for a in ("--connect", ep)],
-                stdout=fh, stderr=fh, stdin=asyncio.subprocess.DEVNULL, env=env)
         started = time.time()
+        env_for = None
+        if self.recorder_extra:  # --secure: the child logs in as the recorder, this process as the monitor
+            env_for = lambda role, name: {EXTRA_ENV: self.recorder_extra}  # noqa: E731
+        sup = Supervisor(env_for)
         try:
-            while "recorder ready" not in log.read_text(errors="replace"):
-                if recorder.returncode is not None or self.stop.is_set():
-                    raise RunError(f"the recorder did not start (see {log})")
-                if time.time() - started > START_TIMEOUT_S:
-                    raise RunError(f"the recorder was not ready within {START_TIMEOUT_S:g} s (see {log})")
-                await asyncio.sleep(0.05)
-            print("record-run: recording; waiting for " + ", ".join(sc.robot_ids), flush=True)
-            with zenoh.open(zenoh_config("client", connect=self.connect, connect_retry=True)) as session:
-                live = session.liveliness().declare_subscriber(
-                    f"pathsync/{sc.fleet}/alive/*", lambda s: loop.call_soon_threadsafe(
-                        self.on_alive, robot_of_key(str(s.key_expr)), s.kind == zenoh.SampleKind.PUT), history=True)
-                telemetry = session.declare_subscriber(f"pathsync/{sc.fleet}/*/telemetry",
-                                                       zenoh.handlers.RingChannel(4 * len(sc.robots) + 16))
-                epoch_pub = session.declare_publisher(epoch_key(sc.fleet))
-                while not self.alive >= set(sc.robot_ids):
-                    if self.stop.is_set():
-                        raise RunError(f"stopped ({self.interrupted}) before every robot was up")
-                    if time.time() - started > START_TIMEOUT_S:
-                        missing = sorted(set(sc.robot_ids) - self.alive)
-                        raise RunError(f"robots did not come up within {START_TIMEOUT_S:g} s: {', '.join(missing[:10])}")
-                    await asyncio.sleep(0.02)
-                self.epoch = time.time() + EPOCH_LEAD_S
-                rundir.write_json(d / EPOCH_FILE, {"epoch_unix": self.epoch, "time_scale": self.k,
-                                                   "duration_s": self.duration, "fleet": sc.fleet})
-                announce = msgpack.packb({"epoch": self.epoch})
-                print(f"record-run: every robot is up: epoch {self.epoch:.3f} (time scale {self.k:g})", flush=True)
-                end = self.epoch + self.duration / self.k
-                last_progress = time.time()
-                while not self.stop.is_set():
-                    epoch_pub.put(announce)
-                    now = time.time()
-                    if now >= end and (not self.alive or now >= end + STOP_WAIT_S):
-                        break
-                    if now - last_progress >= PROGRESS_S:
-                        self.progress(telemetry)
-                        last_progress = now
-                    await self.pause(ANNOUNCE_S)
-                self.progress(telemetry)
-                for sub in (live, telemetry):
-                    sub.undeclare()
-                epoch_pub.undeclare()
-            await asyncio.sleep(0.3)  # what is in flight reaches the recorder
+            recorder = await sup.spawn("recorder", "recorder", cli_command(
+                "record", "--fleet", self.sc.fleet, "--out", str(self.d / "recording.mcap"), "--connect-retry",
+                *[a for ep in self.connect for a in ("--connect", ep)]), logs / "recorder.log")
+            self._main = asyncio.create_task(self._conduct(recorder, logs))
+            try:
+                await self._main
+            except asyncio.CancelledError:
+                if not self.interrupted:
+                    raise
+                if self.epoch is None:
+                    raise RunError(f"stopped ({self.interrupted}) before every robot was up") from None
+            await asyncio.sleep(RECORDER_DRAIN_S)  # what is in flight reaches the recorder
         finally:
-            if recorder.returncode is None:
-                recorder.send_signal(signal.SIGTERM)
-                try:
-                    await asyncio.wait_for(recorder.wait(), 10.0)
-                except asyncio.TimeoutError:
-                    recorder.kill()
-                    await recorder.wait()
+            await sup.aclose(RECORDER_STOP_S)
         return {"epoch_unix": self.epoch, "time_scale": self.k, "router_endpoint": self.connect[0],
                 "mode": "client", "interrupted": self.interrupted or None, "startup_s": None if self.epoch is None
-                else self.epoch - EPOCH_LEAD_S - started, "recorder_returncode": recorder.returncode}
+                else self.epoch - EPOCH_LEAD_S - started, "recorder_returncode": recorder.proc.returncode}
+
+    async def _conduct(self, recorder: Child, logs: Path) -> None:
+        import zenoh
+
+        sc = self.sc
+        try:
+            await wait_for_log_line(logs / "recorder.log", "recorder ready", recorder, START_TIMEOUT_S)
+        except FleetError as exc:
+            raise RunError(str(exc)) from None
+        print("record-run: recording; waiting for " + ", ".join(sc.robot_ids), flush=True)
+        with zenoh.open(zenoh_config("client", connect=self.connect, connect_retry=True)) as session:
+            monitor = FleetMonitor(session, sc.fleet, len(sc.robots), asyncio.get_running_loop())
+            try:
+                try:
+                    await monitor.wait_alive(sc.robot_ids, START_TIMEOUT_S)
+                except FleetError as exc:
+                    raise RunError(str(exc)) from None
+                self.epoch = monitor.announce_epoch()
+                rundir.write_json(self.d / EPOCH_FILE, {"epoch_unix": self.epoch, "time_scale": self.k,
+                                                        "duration_s": self.duration, "fleet": sc.fleet})
+                print(f"record-run: every robot is up: epoch {self.epoch:.3f} (time scale {self.k:g})", flush=True)
+                announcing = asyncio.create_task(monitor.keep_announcing())
+                try:
+                    await self._until_over(monitor)
+                finally:
+                    announcing.cancel()
+                    await asyncio.gather(announcing, return_exceptions=True)
+                self.progress(monitor)
+            finally:
+                monitor.close()
+
+    async def _until_over(self, monitor: FleetMonitor) -> None:
+        """Until the duration is over (at real time x K) and the robots have stopped, or STOP_WAIT_S more."""
+        assert self.epoch is not None
+        end = self.epoch + self.duration / self.k
+        while True:
+            now = time.time()
+            if now >= end and (not monitor.alive or now >= end + STOP_WAIT_S):
+                return
+            await asyncio.sleep(min(PROGRESS_S, max(ANNOUNCE_S, end - now)))
+            if now < end:
+                self.progress(monitor)
 
 
 def finalize(sc: Scenario, d: Path, launch: dict[str, Any], started_unix: float) -> dict[str, Any]:
-    """The run directory from the recording, as `pathsync up` writes it (sim.fleet.launcher.run_fleet)."""
-    from sim.fleet.launcher import compare_with_sim, fleet_metrics
-    from sim.results.recording import read_recording
-
-    rec = read_recording(d / "recording.mcap")
-    ts = rec.timeseries(sc.robot_ids)
-    rundir.write_timeseries(d, ts)
+    """The run directory from the recording, as `pathsync up` writes it (sim.fleet.outcome)."""
     host = read_host_faults(d)
-    seen = set(rec.events)
-    rundir.write_events(d, sorted(list(rec.events) + [e for e in host if e not in seen], key=lambda e: e[0]))
-    metrics = fleet_metrics(sc, rec, ts)
-    metrics["kind"] = "compose"
-    if ts.t.size:
-        metrics["difference_from_sim"] = compare_with_sim(sc, ts, sc.duration_s)
-    rundir.write_json(d / "metrics.json", metrics)
+    rec, metrics = write_fleet_outputs(sc, d, host, kind="compose")
     faults = ({"seed": sc.seed, "table": sc.faults.raw, "node_faults": [list(e) for e in host]}
               if sc.faults is not None else None)
     rundir.write_json(d / "meta.json", rundir.meta(sc, kind="compose", started_unix=started_unix,
@@ -253,7 +223,7 @@ def run_record_run(scenario: str, out: str, connect: list[str], time_scale: floa
     try:
         launch = asyncio.run(conductor.run())
         launch["secure"] = secure_summary(connect, recorder_extra)
-    except RunError as exc:
+    except FleetError as exc:  # RunError, or a child that did not start
         error = str(exc)
         launch = {"epoch_unix": conductor.epoch, "time_scale": time_scale, "interrupted": conductor.interrupted or None,
                   "error": error}
@@ -264,9 +234,9 @@ def run_record_run(scenario: str, out: str, connect: list[str], time_scale: floa
     give_to_owner(d)
     print(f"record-run: {summary_line(d, metrics)}", flush=True)
     with zenoh.open(zenoh_config("client", connect=connect, connect_retry=True)) as session:
-        for _ in range(3):  # the router exits: the fleet is over (said thrice: a put just before a close
-            session.put(done_key(sc.fleet), b"done")  # can be lost)
-            time.sleep(0.2)
+        for _ in range(DONE_REPEAT):  # the router exits: the fleet is over (said more than once: a put just
+            session.put(done_key(sc.fleet), b"done")  # before a close can be lost)
+            time.sleep(DONE_PAUSE_S)
     return 1 if error else 0 if launch.get("interrupted") is None else 130
 
 

@@ -1,26 +1,21 @@
 """`pathsync up`: the router, the recorder and one agent process per robot, on this machine.
 
-The launcher hands every agent the same start epoch; after it the control loops
-run on their own.  It shows a live line (simulated time, robots alive, the
-coordination spread, from the telemetry), stops everything at the end or on
-Ctrl-C / SIGTERM (SIGTERM first, SIGKILL after a grace period), and writes the
-run directory from the recording.  Children die with the launcher even when it
-is SIGKILLed: each sets PR_SET_PDEATHSIG at start and checks its parent.
+The launcher hands every agent the same start epoch; after it the control loops run on their own.
+A run goes through three phases:
 
-Node faults of the scenario's [faults] table (agent.faults) are real signals to
-real processes, each at its wall time epoch + t / K: a crash is SIGKILL of the
-robot's agent process, a pause SIGSTOP and, at the window's end, SIGCONT, and a
-restart a new agent process for that robot.  The new process is started
-RESTART_LEAD_S of wall time ahead (in peer mode, not before the old one is dead:
-it takes over the robot's port) and stays off the wire, with no liveliness
-token and no subscription, until the restart time (--start-at), so that
-interpreter and session start-up do not delay it.  `fresh` starts from the
-initial state at the current tick, as a late joiner; `resume` from the state of
-the last telemetry sample the launcher's monitor received before the crash,
-written at the crash to a file the new process reads at its start
-(--resume-state @FILE).  Each node fault is published as an event (by
-"launcher") and kept in the run's events.csv; meta.json records the seed, the
-[faults] table and every process, restarted ones with their own PID.
+1. start-up: the router (client mode), the recorder, then every agent; once all their liveliness
+   tokens are up (`sim.fleet.monitor.FleetMonitor`), one epoch is announced;
+2. the run, under one TaskGroup: the epoch said again for late processes, robots started late
+   (`--late`), the scenario's node faults as real signals at their wall times epoch + t / K
+   (`sim.fleet.signals.SignalFaults`, each published as an event by "launcher" and kept in the
+   run's events.csv), the live progress line, until every agent has ended (or overran its duration);
+3. shutdown, in order: SIGTERM to the agents, then the recorder (after it drained what is in
+   flight), then the router; SIGKILL after a grace period (`sim.fleet.supervisor`).
+
+Ctrl-C or SIGTERM cancels the current phase (start-up or run); shutdown always runs.  Children die
+with the launcher even when it is SIGKILLed (PR_SET_PDEATHSIG).  Then the run directory is written
+from the recording (`sim.fleet.outcome`); meta.json records the seed, the [faults] table and every
+process, restarted ones with their own PID.
 """
 
 from __future__ import annotations
@@ -28,41 +23,32 @@ from __future__ import annotations
 import asyncio
 import os
 import signal
-import socket
 import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Coroutine
 
-import json
-
-import msgpack
-import numpy as np
-
-from agent.messages import epoch_key, events_key, robot_of_key
-from agent.lifetime import PARENT_ENV
 from agent.zconfig import zenoh_config
-from sim.results import rundir
-from sim.engine.ideal import simulate
-from sim.results.metrics import spread
-from sim.results.recording import read_recording
-from sim.results.metrics import scenario_metrics
-from sim.scenario import Scenario, load_scenario
+from sim.engine.nodefaults import apply, planned_changes
+from sim.fleet.monitor import FleetMonitor
+from sim.fleet.outcome import write_fleet_outputs
 from sim.fleet.secure import MONITOR, SecretsDir, refuse_peer_mode, user_of
+from sim.fleet.signals import SignalFaults
+from sim.fleet.supervisor import FleetError, Supervisor, cli_command, free_port, wait_for_log_line, wait_for_port
+from sim.results import rundir
+from sim.scenario import Scenario, load_scenario
 
+__all__ = ["FleetError", "FleetOptions", "Launcher", "free_port", "run_fleet"]
 
-RESTART_LEAD_S = 1.5  # wall seconds: a restarted robot's process starts this much ahead (Python, Zenoh)
-
-
-class FleetError(RuntimeError):
-    """The fleet could not be started or run."""
-
-
-def free_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
+READY_TIMEOUT_S = 15.0  # wall seconds for the router to listen and the recorder to subscribe
+RECORDER_DRAIN_S = 0.3  # wall seconds between the agents' end and the recorder's: what is in flight arrives
+RECORDER_GRACE_S = 5.0  # the recorder may take this long to close its file
+# an agent that has not ended this long after its duration (plus start-up and shutdown of n processes,
+# OVERRUN_PER_ROBOT_S each) has overrun it: the run is stopped
+OVERRUN_MARGIN_S = 10.0
+OVERRUN_PER_ROBOT_S = 0.05
+PROGRESS_S = 0.1  # the live line's refresh period
 
 
 @dataclass(frozen=True)
@@ -83,19 +69,49 @@ class FleetOptions:
 
 
 @dataclass
-class Child:
-    role: str
-    name: str
-    proc: asyncio.subprocess.Process
-    resumed: bool = False  # a restarted robot's process that resumes the crashed state
+class Infrastructure:
+    """How the agents reach the fleet: the endpoints they connect to and, in peer mode, their own ports."""
 
-    @property
-    def pid(self) -> int:
-        return self.proc.pid
+    connect: list[str]
+    peer_ports: dict[str, int]
 
 
-def _cmd(*args: str) -> list[str]:
-    return [sys.executable, "-m", "sim.cli", *args]
+class AgentCommand:
+    """The command line of one robot's agent process."""
+
+    def __init__(self, sc: Scenario, scenario_file: Path, opts: FleetOptions, duration_s: float,
+                 infra: Infrastructure) -> None:
+        self.sc, self.scenario_file, self.opts, self.duration_s, self.infra = sc, scenario_file, opts, duration_s, infra
+        self.epoch: float | None = None  # once announced: a restarted process is told it at once
+
+    def __call__(self, robot: str, resume: str | None = None, start_at: float | None = None) -> list[str]:
+        sc, opts = self.sc, self.opts
+        epoch = "announce" if self.epoch is None or start_at is None else repr(self.epoch)
+        args = ["agent", str(self.scenario_file), "--robot", robot, "--time-scale", repr(opts.time_scale),
+                "--epoch", epoch, "--duration", repr(self.duration_s)]
+        if resume is not None:
+            args += ["--resume-state", resume]
+        if start_at is not None:
+            args += ["--start-at", repr(start_at)]
+        if opts.publish_rate_hz:
+            args += ["--publish-rate", repr(opts.publish_rate_hz)]
+        if opts.compensate_delay:
+            args.append("--compensate-delay")
+        if opts.stagger:
+            # within the first half of the step: a value sent at n dt + offset still reaches a neighbour
+            # before its tick n + 1, whatever its offset
+            offset = sc.dt_s * 0.5 * sc.topology.index[robot] / max(1, len(sc.robots))
+            args += ["--tick-offset", repr(offset)]
+        ports = self.infra.peer_ports
+        if ports:
+            args += ["--mode", "peer", "--listen", f"tcp/127.0.0.1:{ports[robot]}"]
+            # each link once: the later robot of a pair connects to the earlier one
+            for j in sc.topology.neighbours(robot):
+                if sc.topology.index[j] < sc.topology.index[robot]:
+                    args += ["--connect", f"tcp/127.0.0.1:{ports[j]}"]
+        for ep in self.infra.connect:
+            args += ["--connect", ep]
+        return cli_command(*args)
 
 
 class Launcher:
@@ -103,94 +119,16 @@ class Launcher:
         self.sc = sc
         self.out = out
         self.opts = opts
-        self.children: list[Child] = []
-        self.stop = asyncio.Event()
+        self.logs = out / "logs"
+        self.duration_s = opts.duration_s if opts.duration_s is not None else sc.duration_s
         self.interrupted = ""
         self.started_s: float | None = None
-        self.latest: dict[str, dict[str, Any]] = {}
-        self.alive: set[str] = set()
-        self.schedule = sc.faults
+        self.epoch: float | None = None
         self.fault_events: list[tuple[float, str, str, str]] = []  # node faults applied, as events
-        self.crash_state: dict[str, dict[str, Any]] = {}  # robot -> its last telemetry before the crash
-        self.env = dict(os.environ, **{PARENT_ENV: str(os.getpid())})
-        self.env.setdefault("PYTHONUNBUFFERED", "1")
         self.secrets: SecretsDir | None = None
-
-    async def spawn(self, role: str, name: str, args: list[str], log: Path) -> Child:
-        fh = open(log, "ab")
-        # with --secure, each child gets the path of its own credentials file and no one else's
-        env = self.env if self.secrets is None else dict(self.env, **self.secrets.env(user_of(role, name)))
-        proc = await asyncio.create_subprocess_exec(*args, stdout=fh, stderr=fh, stdin=asyncio.subprocess.DEVNULL,
-                                                    env=env, start_new_session=True, cwd=os.getcwd())
-        fh.close()
-        child = Child(role, name, proc)
-        self.children.append(child)
-        return child
-
-    async def wait_for_port(self, port: int, timeout_s: float = 15.0) -> None:
-        deadline = time.monotonic() + timeout_s
-        while time.monotonic() < deadline:
-            try:
-                _, w = await asyncio.open_connection("127.0.0.1", port)
-                w.close()
-                return
-            except OSError:
-                await asyncio.sleep(0.05)
-        raise FleetError(f"the router did not listen on port {port} within {timeout_s:g} s")
-
-    async def wait_for_file_line(self, log: Path, text: str, child: Child, timeout_s: float = 15.0) -> None:
-        deadline = time.monotonic() + timeout_s
-        while time.monotonic() < deadline:
-            if log.exists() and text in log.read_text(errors="replace"):
-                return
-            if child.proc.returncode is not None:
-                break
-            await asyncio.sleep(0.05)
-        raise FleetError(f"the {child.role} did not start (see {log})")
-
-    async def terminate(self, children: list[Child], grace_s: float) -> None:
-        live = [c for c in children if c.proc.returncode is None]
-        for c in live:
-            try:
-                os.killpg(c.pid, signal.SIGCONT)  # a paused child must run to see SIGTERM
-                c.proc.send_signal(signal.SIGTERM)
-            except ProcessLookupError:
-                pass
-        if live:
-            done, pending = await asyncio.wait([asyncio.ensure_future(c.proc.wait()) for c in live], timeout=grace_s)
-            for c in live:
-                if c.proc.returncode is None:
-                    try:
-                        os.killpg(c.pid, signal.SIGKILL)
-                    except ProcessLookupError:
-                        pass
-                    await c.proc.wait()
-
-    def on_telemetry(self, robot: str, payload: bytes) -> None:
-        try:
-            m = msgpack.unpackb(payload, raw=False)
-        except Exception:
-            return
-        if isinstance(m, dict):
-            self.latest[robot] = m
-
-    def on_alive(self, robot: str, alive: bool) -> None:
-        (self.alive.add if alive else self.alive.discard)(robot)
-
-    def drain_telemetry(self) -> None:
-        while (sample := self.telemetry_sub.try_recv()) is not None:
-            self.on_telemetry(robot_of_key(str(sample.key_expr)), sample.payload.to_bytes())
-
-    def progress_line(self, end_s: float) -> str:
-        self.drain_telemetry()
-        ts = [m.get("t", 0.0) for m in self.latest.values() if isinstance(m.get("t"), (int, float))]
-        gs = [m.get("gamma") for m in self.latest.values() if isinstance(m.get("gamma"), (int, float))]
-        t = max(ts) if ts else 0.0
-        sp = (max(gs) - min(gs)) if len(gs) > 1 else float("nan")
-        frac = min(1.0, t / end_s) if end_s > 0 else 1.0
-        bar = "#" * int(24 * frac)
-        return (f"\rup [{bar:<24}] t = {t:7.2f} / {end_s:g} s   alive {len(self.alive)}/{len(self.sc.robots)}"
-                f"   spread {sp:9.3g}")
+        self.router_ep = ""
+        self._launched = 0.0  # time.monotonic() at the start: startup_s is from then to the epoch
+        self._phase: asyncio.Task[Any] | None = None  # what Ctrl-C / SIGTERM cancels
 
     async def run(self) -> dict[str, Any]:
         if not self.opts.secure:
@@ -202,226 +140,25 @@ class Launcher:
                 self.secrets = None
 
     async def _run(self) -> dict[str, Any]:
-        import zenoh
-
-        sc, opts, out = self.sc, self.opts, self.out
         loop = asyncio.get_running_loop()
         for sig in (signal.SIGINT, signal.SIGTERM):
             loop.add_signal_handler(sig, self._interrupt, sig)
-        logs = out / "logs"
-        logs.mkdir(exist_ok=True)
-        duration = opts.duration_s if opts.duration_s is not None else sc.duration_s
-        scenario_file = out / "scenario.toml"
-        n = len(sc.robots)
-        port = opts.port or free_port()
-        plan = self.secrets.plan if self.secrets is not None else None
-        router_ep = f"{plan.scheme() if plan else 'tcp'}/127.0.0.1:{port}"
+        self.logs.mkdir(exist_ok=True)
         started = time.time()
-        launch_t0 = time.monotonic()
-        epoch = None
+        self._launched = time.monotonic()
+        env_for = None if self.secrets is None else (lambda role, name: self.secrets.env(user_of(role, name)))
+        sup = Supervisor(env_for)
         try:
-            peer = opts.mode == "peer"
-            if peer:
-                # no router: robots link only to their neighbours, plus the recorder and this monitor
-                rec_ep, mon_ep = (f"tcp/127.0.0.1:{free_port()}" for _ in range(2))
-                router = None
-                rec_args = ["--mode", "peer", "--listen", rec_ep]
-                monitor_conf = zenoh_config("peer", listen=[mon_ep])
-                infra = [rec_ep, mon_ep]
-            else:
-                router = await self.spawn("router", "router", _cmd("router", "--listen", router_ep), logs / "router.log")
-                await self.wait_for_port(port)
-                rec_args = ["--connect", router_ep]
-                monitor_conf = zenoh_config("client", connect=[router_ep], extra=plan.clients[MONITOR] if plan else None)
-                infra = [router_ep]
-            recorder = await self.spawn("recorder", "recorder", _cmd(
-                "record", "--fleet", sc.fleet, "--out", str(out / "recording.mcap"), *rec_args), logs / "recorder.log")
-            await self.wait_for_file_line(logs / "recorder.log", "recorder ready", recorder)
-            peer_ports = {r: free_port() for r in sc.robot_ids} if peer else {}
-            with zenoh.open(monitor_conf) as session:
-                # the progress line needs only the latest telemetry: a ring, drained at each refresh
-                self.telemetry_sub = session.declare_subscriber(f"pathsync/{sc.fleet}/*/telemetry",
-                                                                zenoh.handlers.RingChannel(4 * n + 16))
-                subs = [
-                    self.telemetry_sub,
-                    session.liveliness().declare_subscriber(f"pathsync/{sc.fleet}/alive/*", lambda s: loop.call_soon_threadsafe(
-                        self.on_alive, robot_of_key(str(s.key_expr)), s.kind == zenoh.SampleKind.PUT), history=True),
-                ]
-                epoch_pub = session.declare_publisher(epoch_key(sc.fleet))
-                events_pub = session.declare_publisher(events_key(sc.fleet))
-
-                def agent_args(robot: str, resume: str | None = None, known_epoch: float | None = None,
-                               start_at: float | None = None) -> list[str]:
-                    # a restarted process is told the epoch at once: waiting for the next announcement
-                    # would delay its start by up to 0.25 s of wall time (2.5 s simulated at K = 10)
-                    args = ["agent", str(scenario_file), "--robot", robot, "--time-scale", repr(opts.time_scale),
-                            "--epoch", "announce" if known_epoch is None else repr(known_epoch),
-                            "--duration", repr(duration)]
-                    if resume is not None:
-                        args += ["--resume-state", resume]
-                    if start_at is not None:
-                        args += ["--start-at", repr(start_at)]
-                    if opts.publish_rate_hz:
-                        args += ["--publish-rate", repr(opts.publish_rate_hz)]
-                    if opts.compensate_delay:
-                        args.append("--compensate-delay")
-                    if opts.stagger:
-                        # within the first half of the step: a value sent at n dt + offset still reaches
-                        # a neighbour before its tick n + 1, whatever its offset
-                        offset = sc.dt_s * 0.5 * sc.topology.index[robot] / max(1, n)
-                        args += ["--tick-offset", repr(offset)]
-                    if peer:
-                        args += ["--mode", "peer", "--listen", f"tcp/127.0.0.1:{peer_ports[robot]}"]
-                        # each link once: the later robot of a pair connects to the earlier one
-                        for j in sc.topology.neighbours(robot):
-                            if sc.topology.index[j] < sc.topology.index[robot]:
-                                args += ["--connect", f"tcp/127.0.0.1:{peer_ports[j]}"]
-                    for ep in infra:
-                        args += ["--connect", ep]
-                    return args
-
-                agents = []
-                first = [r for r in sc.robot_ids if opts.late_s.get(r, 0.0) <= 0]
-                for robot in first:
-                    agents.append(await self.spawn("agent", robot, _cmd(*agent_args(robot)), logs / f"{robot}.log"))
-                # every robot is up and waiting: now the one shared start epoch
-                deadline = time.monotonic() + self.opts.start_timeout_s
-                while not self.stop.is_set() and not self.alive >= set(first):
-                    if time.monotonic() > deadline or any(a.proc.returncode is not None for a in agents):
-                        missing = sorted(set(first) - self.alive)
-                        raise FleetError(f"robots did not come up within {self.opts.start_timeout_s:g} s: "
-                                           f"{', '.join(missing[:10])}")
-                    await asyncio.sleep(0.02)
-                epoch = time.time() + 0.5
-                self.started_s = time.monotonic() - launch_t0
-                announce = msgpack.packb({"epoch": epoch})
-                epoch_pub.put(announce)
-                last_announce = time.monotonic()
-                late = sorted((opts.late_s[r], r) for r in sc.robot_ids if r not in first)
-                changes = list(self.schedule.node_changes()) if self.schedule is not None else []
-                changes = [c for c in changes if c.t <= duration]
-                restarts = 0
-                prepared: dict[int, tuple[Child, Path | None]] = {}  # restart change -> its process, state file
-
-                def write_state(robot: str, path: Path) -> bool:
-                    """The crashed state for a restart that resumes: the agent reads it at its start time."""
-                    last = self.crash_state.get(robot) or {}
-                    if not all(isinstance(last.get(k), (int, float)) for k in ("x", "y", "psi", "v", "r", "s")):
-                        return False
-                    tmp = path.with_suffix(".tmp")
-                    tmp.write_text(json.dumps({k: float(last[k]) for k in ("x", "y", "psi", "v", "r", "s", "t")}))
-                    os.replace(tmp, path)
-                    return True
-
-                async def prepare(ch) -> None:
-                    """Start the restart's process ahead of time; it stays off the wire until ch.t."""
-                    nonlocal restarts
-                    restarts += 1
-                    state_file = logs / f"{ch.robot}.restart{restarts}.state.json" if ch.state == "resume" else None
-                    if state_file is not None:
-                        write_state(ch.robot, state_file)  # if it has crashed already; else at the crash
-                    resume = f"@{state_file}" if state_file is not None else None
-                    new = await self.spawn("agent", ch.robot, _cmd(*agent_args(ch.robot, resume, epoch, ch.t)),
-                                           logs / f"{ch.robot}.restart{restarts}.log")
-                    prepared[id(ch)] = (new, state_file)
-
-                def current(robot: str) -> Child | None:
-                    mine = [a for a in agents if a.name == robot]
-                    return mine[-1] if mine else None
-
-                def fault_event(kind: str, robot: str, detail: str) -> None:
-                    ev = (float((time.time() - epoch) * opts.time_scale), kind, robot, detail)
-                    self.fault_events.append(ev)
-                    events_pub.put(msgpack.packb({"t": ev[0], "kind": kind, "robot": robot, "detail": detail,
-                                                  "by": "launcher"}))
-
-                async def apply(ch) -> None:
-                    nonlocal restarts
-                    child = current(ch.robot)
-                    pid = child.pid if child is not None else None
-                    sched = f"at_s={ch.t:g}"
-                    if ch.kind == "restart":
-                        if id(ch) not in prepared:
-                            await prepare(ch)
-                        new, state_file = prepared.pop(id(ch))
-                        new.resumed = state_file is not None and state_file.exists()
-                        agents.append(new)
-                        how = ch.state if new.resumed or ch.state == "fresh" else "fresh (no state to resume)"
-                        rs = f" from t={self.crash_state.get(ch.robot, {}).get('t')}" if new.resumed else ""
-                        fault_event("restart", ch.robot, f"{how}{rs} pid={new.pid} (was {pid}) {sched}")
-                        return
-                    if child is None or child.proc.returncode is not None:
-                        fault_event(ch.kind, ch.robot, f"no process to signal {sched}")
-                        return
-                    if ch.kind == "crash":
-                        self.drain_telemetry()
-                        if ch.robot in self.latest:
-                            self.crash_state[ch.robot] = dict(self.latest[ch.robot])
-                        os.kill(pid, signal.SIGKILL)
-                        for other, (proc, state_file) in list(prepared.items()):
-                            if proc.name == ch.robot and state_file is not None:
-                                write_state(ch.robot, state_file)
-                        fault_event("crash", ch.robot, f"SIGKILL pid={pid} {sched}")
-                    elif ch.kind == "pause":
-                        os.kill(pid, signal.SIGSTOP)
-                        fault_event("pause", ch.robot, f"SIGSTOP pid={pid} {sched}")
-                    elif ch.kind == "unpause":
-                        os.kill(pid, signal.SIGCONT)
-                        fault_event("unpause", ch.robot, f"SIGCONT pid={pid} {sched}")
-
-                # run until every agent has finished its duration, or we are stopped
-                end_wall = epoch + (duration + max(opts.late_s.values(), default=0.0)) / opts.time_scale + 10.0 + 0.05 * n
-                while not self.stop.is_set() and (late or changes or any(a.proc.returncode is None for a in agents)):
-                    if late and time.time() >= epoch + late[0][0] / opts.time_scale:
-                        robot = late.pop(0)[1]
-                        agents.append(await self.spawn("agent", robot, _cmd(*agent_args(robot)), logs / f"{robot}.log"))
-                    while changes and time.time() >= epoch + changes[0].t / opts.time_scale:
-                        await apply(changes.pop(0))
-                    for ch in changes:  # start a restart's process ahead (Python and Zenoh take a while)
-                        if (ch.kind == "restart" and id(ch) not in prepared
-                                and time.time() >= epoch + ch.t / opts.time_scale - RESTART_LEAD_S):
-                            old = current(ch.robot)
-                            # in peer mode the new process listens on the robot's own port: not before
-                            # the old one has released it
-                            if not peer or old is None or old.proc.returncode is not None:
-                                await prepare(ch)
-                    if changes:
-                        self.drain_telemetry()  # the latest state of each robot, for a restart that resumes
-                    if time.monotonic() - last_announce > 0.25:
-                        epoch_pub.put(announce)  # for robots that start late
-                        last_announce = time.monotonic()
-                    if time.time() > end_wall:
-                        self.interrupted = "agents overran their duration"
-                        break
-                    if opts.progress and sys.stderr.isatty():
-                        sys.stderr.write(self.progress_line(duration))
-                        sys.stderr.flush()
-                    wait = 0.1
-                    if changes:  # be on time for the next node fault
-                        wait = max(0.0, min(wait, epoch + changes[0].t / opts.time_scale - time.time()))
-                    try:
-                        await asyncio.wait_for(self.stop.wait(), wait)
-                    except asyncio.TimeoutError:
-                        pass
-                if opts.progress and sys.stderr.isatty():
-                    sys.stderr.write(self.progress_line(duration) + "\n")
-                for sub in subs:
-                    sub.undeclare()
-                epoch_pub.undeclare()
-                events_pub.undeclare()
-            await self.terminate(agents, opts.grace_s)
-            await asyncio.sleep(0.3)  # the recorder drains what is in flight
-            await self.terminate([recorder], max(opts.grace_s, 5.0))
-            if router is not None:
-                await self.terminate([router], opts.grace_s)
+            await self._fleet(sup)
         finally:
-            await self.terminate(self.children, opts.grace_s)
-        wall = time.time() - started
-        return {"epoch_unix": epoch, "router_endpoint": None if opts.mode == "peer" else router_ep,
-                "mode": opts.mode, "time_scale": opts.time_scale, "wall_time_s": wall,
+            await sup.aclose(self.opts.grace_s)
+        plan = self.secrets.plan if self.secrets is not None else None
+        sc = self.sc
+        return {"epoch_unix": self.epoch, "router_endpoint": None if self.opts.mode == "peer" else self.router_ep,
+                "mode": self.opts.mode, "time_scale": self.opts.time_scale, "wall_time_s": time.time() - started,
                 "startup_s": self.started_s,
                 "processes": [{"role": c.role, "name": c.name, "pid": c.pid, "returncode": c.proc.returncode}
-                              for c in self.children],
+                              for c in sup.children],
                 "interrupted": self.interrupted or None,
                 "secure": plan.summary() if plan else None,
                 "faults": {"seed": sc.seed, "table": sc.faults.raw, "node_faults": [list(e) for e in self.fault_events]}
@@ -429,44 +166,159 @@ class Launcher:
 
     def _interrupt(self, sig: int) -> None:
         self.interrupted = signal.Signals(sig).name
-        self.stop.set()
+        if self._phase is not None:
+            self._phase.cancel()
 
-    async def _sleep_until_wall(self, wall: float) -> None:
-        delay = wall - time.time()
-        if delay > 0:
+    async def _cancellable(self, coro: Coroutine[Any, Any, Any]) -> None:
+        """Run one phase; Ctrl-C / SIGTERM ends it (and only it)."""
+        self._phase = asyncio.create_task(coro)
+        try:
+            await self._phase
+        except asyncio.CancelledError:
+            if not self.interrupted:
+                raise
+        except BaseExceptionGroup as group:  # a task of the run failed: its own error, not a group of one
+            raise group.exceptions[0] if len(group.exceptions) == 1 else group
+        finally:
+            self._phase = None
+
+    # -- the phases --------------------------------------------------------------------------------
+    async def _fleet(self, sup: Supervisor) -> None:
+        import zenoh
+
+        infra, monitor_conf = await self._start_infrastructure(sup)
+        command = AgentCommand(self.sc, self.out / "scenario.toml", self.opts, self.duration_s, infra)
+        with zenoh.open(monitor_conf) as session:
+            monitor = FleetMonitor(session, self.sc.fleet, len(self.sc.robots), asyncio.get_running_loop())
+            faults = SignalFaults(sup, command, self.logs, monitor, peer=self.opts.mode == "peer")
             try:
-                await asyncio.wait_for(self.stop.wait(), delay)
-            except asyncio.TimeoutError:
-                pass
+                await self._cancellable(self._start_agents(sup, monitor, faults, command))
+                if self.epoch is not None and not self.interrupted:
+                    await self._cancellable(self._conduct(sup, monitor, faults, command))
+                if self.opts.progress and sys.stderr.isatty():
+                    sys.stderr.write(self._progress_line(monitor) + "\n")
+            finally:
+                monitor.close()
+        await sup.terminate(sup.of("agent"), self.opts.grace_s)
+        await asyncio.sleep(RECORDER_DRAIN_S)
+        await sup.terminate(sup.of("recorder"), max(self.opts.grace_s, RECORDER_GRACE_S))
+        await sup.terminate(sup.of("router"), self.opts.grace_s)
 
+    async def _start_infrastructure(self, sup: Supervisor) -> tuple[Infrastructure, Any]:
+        """The router (client mode) and the recorder, each ready; the monitor's session configuration."""
+        sc, logs = self.sc, self.logs
+        plan = self.secrets.plan if self.secrets is not None else None
+        if self.opts.mode == "peer":
+            # no router: robots link only to their neighbours, plus the recorder and this monitor
+            rec_ep, mon_ep = (f"tcp/127.0.0.1:{free_port()}" for _ in range(2))
+            rec_args = ["--mode", "peer", "--listen", rec_ep]
+            monitor_conf = zenoh_config("peer", listen=[mon_ep])
+            infra = Infrastructure([rec_ep, mon_ep], {r: free_port() for r in sc.robot_ids})
+        else:
+            port = self.opts.port or free_port()
+            self.router_ep = f"{plan.scheme() if plan else 'tcp'}/127.0.0.1:{port}"
+            await sup.spawn("router", "router", cli_command("router", "--listen", self.router_ep), logs / "router.log")
+            await wait_for_port(port, READY_TIMEOUT_S)
+            rec_args = ["--connect", self.router_ep]
+            monitor_conf = zenoh_config("client", connect=[self.router_ep],
+                                        extra=plan.clients[MONITOR] if plan else None)
+            infra = Infrastructure([self.router_ep], {})
+        recorder = await sup.spawn("recorder", "recorder", cli_command(
+            "record", "--fleet", sc.fleet, "--out", str(self.out / "recording.mcap"), *rec_args), logs / "recorder.log")
+        await wait_for_log_line(logs / "recorder.log", "recorder ready", recorder, READY_TIMEOUT_S)
+        return infra, monitor_conf
 
-COMPARE_MAX_S = 600.0  # simulated seconds: a soak of hours is not re-simulated to its end
+    async def _start_agents(self, sup: Supervisor, monitor: FleetMonitor, faults: SignalFaults,
+                            command: AgentCommand) -> None:
+        """Every robot not started late, up and waiting; then the one shared start epoch."""
+        first = [r for r in self.sc.robot_ids if self.opts.late_s.get(r, 0.0) <= 0]
+        for robot in first:
+            faults.current[robot] = await sup.spawn("agent", robot, command(robot), self.logs / f"{robot}.log")
 
+        def gave_up() -> str:
+            ended = [c.name for c in sup.of("agent") if not c.running]
+            return f"robots ended before the start: {', '.join(ended[:10])}" if ended else ""
 
-def compare_with_sim(sc: Scenario, ts, duration_s: float) -> dict[str, Any]:
-    """How far the fleet was from `pathsync sim` on the same scenario, at the end of the run or
-    after COMPARE_MAX_S if that comes first (`t_compared_s` says which)."""
-    res = simulate(sc, duration_s=min(duration_s, COMPARE_MAX_S))
-    sim_ts = res.timeseries
-    common = np.intersect1d(np.round(ts.t, 9), np.round(sim_ts.t, 9))
-    if common.size == 0:
-        return {}
-    ka = np.searchsorted(np.round(ts.t, 9), common)
-    kb = np.searchsorted(np.round(sim_ts.t, 9), common)
-    cols = [sim_ts.robots.index(r) for r in ts.robots]
-    dg = ts["gamma"][ka] - sim_ts["gamma"][kb][:, cols]
-    dv = ts["v"][ka] - sim_ts["v"][kb][:, cols]
-    last_a, last_b = ka[-1], kb[-1]
-    sp_fleet = spread(ts)[last_a]
-    sp_sim = spread(sim_ts)[last_b]
+        await monitor.wait_alive(first, self.opts.start_timeout_s, also=sup.changed, gave_up=gave_up)
+        self.epoch = command.epoch = monitor.announce_epoch()
+        self.started_s = time.monotonic() - self._launched
 
-    def nmax(x):
-        return float(np.nanmax(np.abs(x))) if np.isfinite(x).any() else None
+    async def _conduct(self, sup: Supervisor, monitor: FleetMonitor, faults: SignalFaults,
+                       command: AgentCommand) -> None:
+        """From the epoch until every agent has ended."""
+        assert self.epoch is not None
+        k = self.opts.time_scale
+        changes = planned_changes(self.sc.faults, self.duration_s)
+        late = sorted((t, r) for r, t in self.opts.late_s.items() if t > 0)
+        tasks: list[asyncio.Task[None]] = []
+        async with asyncio.TaskGroup() as tg:
+            tasks.append(tg.create_task(monitor.keep_announcing()))
+            if self.opts.progress and sys.stderr.isatty():
+                tasks.append(tg.create_task(self._show_progress(monitor)))
+            for ch in changes:
+                if ch.kind == "restart":
+                    tasks.append(tg.create_task(faults.prepare_ahead(ch, self.epoch + ch.t / k)))
+            scheduled = [tg.create_task(self._start_late(sup, faults, command, late)),
+                         tg.create_task(self._play_faults(monitor, faults, changes))]
+            end = self.epoch + (self.duration_s + max(self.opts.late_s.values(), default=0.0)) / k
+            try:
+                async with asyncio.timeout(end + OVERRUN_MARGIN_S + OVERRUN_PER_ROBOT_S * len(self.sc.robots)
+                                           - time.time()):
+                    await self._until_ended(sup, scheduled)
+            except TimeoutError:
+                self.interrupted = "agents overran their duration"
+            finally:
+                for t in tasks + scheduled:
+                    t.cancel()
 
-    return {"t_compared_s": float(common[-1]),
-            "final_speed_diff_mps": {r: float(dv[-1, i]) for i, r in enumerate(ts.robots)},
-            "final_spread_fleet": float(sp_fleet), "final_spread_sim": float(sp_sim),
-            "max_abs_gamma_diff": nmax(dg), "max_abs_speed_diff_mps": nmax(dv)}
+    async def _until_ended(self, sup: Supervisor, scheduled: list[asyncio.Task[None]]) -> None:
+        """Until every agent process has ended and nothing more is scheduled to start."""
+        while True:
+            sup.changed.clear()
+            if all(t.done() for t in scheduled) and not any(c.running for c in sup.of("agent")):
+                return
+            await sup.changed.wait()
+
+    async def _sleep_until_sim(self, t: float) -> None:
+        assert self.epoch is not None
+        await asyncio.sleep(max(0.0, self.epoch + t / self.opts.time_scale - time.time()))
+
+    async def _start_late(self, sup: Supervisor, faults: SignalFaults, command: AgentCommand,
+                          late: list[tuple[float, str]]) -> None:
+        try:
+            for t, robot in late:
+                await self._sleep_until_sim(t)
+                faults.current[robot] = await sup.spawn("agent", robot, command(robot), self.logs / f"{robot}.log")
+        finally:
+            sup.changed.set()
+
+    async def _play_faults(self, monitor: FleetMonitor, faults: SignalFaults, changes: list) -> None:
+        """Each node change at its wall time, on the signals back-end; each one an event."""
+        try:
+            for ch in changes:
+                await self._sleep_until_sim(ch.t)
+                if ch.kind == "restart":
+                    await faults.prepare(ch)  # if it was not started ahead
+                detail = apply(faults, ch, monitor.sim_time(self.opts.time_scale))
+                t = monitor.sim_time(self.opts.time_scale)
+                self.fault_events.append((t, ch.kind, ch.robot, detail))
+                monitor.put_event(t, ch.kind, ch.robot, detail, by="launcher")
+        finally:
+            faults.sup.changed.set()
+
+    async def _show_progress(self, monitor: FleetMonitor) -> None:
+        while True:
+            sys.stderr.write(self._progress_line(monitor))
+            sys.stderr.flush()
+            await asyncio.sleep(PROGRESS_S)
+
+    def _progress_line(self, monitor: FleetMonitor) -> str:
+        t, sp = monitor.status()
+        end_s = self.duration_s
+        frac = min(1.0, t / end_s) if end_s > 0 else 1.0
+        bar = "#" * int(24 * frac)
+        return (f"\rup [{bar:<24}] t = {t:7.2f} / {end_s:g} s   alive {len(monitor.alive)}/{len(self.sc.robots)}"
+                f"   spread {sp:9.3g}")
 
 
 def run_fleet(sc: Scenario, out: str | os.PathLike[str], opts: FleetOptions) -> tuple[Path, dict[str, Any], bool]:
@@ -475,46 +327,12 @@ def run_fleet(sc: Scenario, out: str | os.PathLike[str], opts: FleetOptions) -> 
     t0 = time.time()
     d = rundir.begin(out)
     duration = opts.duration_s if opts.duration_s is not None else sc.duration_s
-    sc_run = sc.replace(duration_s=duration)
-    rundir.write_scenario(d, sc_run)
+    rundir.write_scenario(d, sc.replace(duration_s=duration))
     sc_run = load_scenario(d / "scenario.toml")  # exactly what the agents read
     launcher = Launcher(sc_run, d, opts)
     launch = asyncio.run(launcher.run())
-    rec = read_recording(d / "recording.mcap")
-    ts = rec.timeseries(sc_run.robot_ids)
-    rundir.write_timeseries(d, ts)
-    # the launcher's node faults are in the recording too, unless the recorder missed one
-    events = list(rec.events) + [e for e in launcher.fault_events if e not in set(rec.events)]
-    rundir.write_events(d, sorted(events, key=lambda e: e[0]))
-    metrics = fleet_metrics(sc_run, rec, ts)
-    if opts.compare_sim and ts.t.size:
-        metrics["difference_from_sim"] = compare_with_sim(sc_run, ts, duration)
-    rundir.write_json(d / "metrics.json", metrics)
+    rec, metrics = write_fleet_outputs(sc_run, d, launcher.fault_events, kind="fleet", compare_sim=opts.compare_sim)
     rundir.write_json(d / "meta.json", rundir.meta(sc_run, kind="fleet", started_unix=t0, **launch,
                                                    recording={"messages": rec.messages, "truncated": rec.truncated}))
     rundir.finish(d)
     return d, metrics, launch["interrupted"] is None
-
-
-def fleet_metrics(sc: Scenario, rec, ts) -> dict[str, Any]:
-    per_robot = {}
-    for r in sc.robot_ids:
-        last = rec.last_telemetry(r)
-        per_robot[r] = {k: last.get(k) for k in ("ticks", "deadline_misses", "vd_out_of_range", "published",
-                                                  "rx", "drops", "degree")}
-    vd_count = sum(int(p["vd_out_of_range"] or 0) for p in per_robot.values())
-    if ts.t.size == 0:
-        return {"kind": "fleet", "robots": per_robot, "error": "no telemetry was recorded"}
-    m = scenario_metrics(sc, ts, vd_count)
-    # telemetry lost on the way (dropped under congestion): holes between a robot's first and last sample
-    missing = {}
-    for i, r in enumerate(ts.robots):
-        have = ~np.isnan(ts["v"][:, i])
-        idx = np.nonzero(have)[0]
-        missing[r] = int(idx[-1] - idx[0] + 1 - idx.size) if idx.size else 0
-    ticks = sum(int(p["ticks"] or 0) for p in per_robot.values())
-    misses = sum(int(p["deadline_misses"] or 0) for p in per_robot.values())
-    m.update(kind="fleet", robots=per_robot, s_messages_recorded=dict(rec.s_messages),
-             deadline_miss_fraction=misses / ticks if ticks else None,
-             dropped_on_wire=dict(rec.dropped), telemetry_samples_missing=missing)
-    return m

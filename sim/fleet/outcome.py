@@ -1,0 +1,89 @@
+"""What a fleet run leaves, from its recording: the run directory's timeseries, events and metrics,
+and how far the fleet was from `pathsync sim` on the same scenario.  Written alike by the local
+launcher (`pathsync up`) and a compose fleet's recorder (`pathsync record-run`)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any, Iterable
+
+import numpy as np
+
+from sim.engine.ideal import simulate
+from sim.results import rundir
+from sim.results.metrics import scenario_metrics, spread
+from sim.results.recording import Recording, read_recording
+from sim.results.timeseries import Timeseries
+from sim.scenario import Scenario
+
+Event = tuple[float, str, str, str]
+
+
+def write_fleet_outputs(sc: Scenario, d: Path, extra_events: Iterable[Event], *, kind: str,
+                        compare_sim: bool = True) -> tuple[Recording, dict[str, Any]]:
+    """timeseries.csv, events.csv (the recording's events, plus those applied from outside the fleet that
+    the recorder missed) and metrics.json of a fleet run, from d/recording.mcap."""
+    rec = read_recording(d / "recording.mcap")
+    ts = rec.timeseries(sc.robot_ids)
+    rundir.write_timeseries(d, ts)
+    seen = set(rec.events)
+    rundir.write_events(d, sorted(list(rec.events) + [e for e in extra_events if e not in seen], key=lambda e: e[0]))
+    metrics = fleet_metrics(sc, rec, ts)
+    metrics["kind"] = kind
+    if compare_sim and ts.t.size:
+        metrics["difference_from_sim"] = compare_with_sim(sc, ts, sc.duration_s)
+    rundir.write_json(d / "metrics.json", metrics)
+    return rec, metrics
+
+
+COMPARE_MAX_S = 600.0  # simulated seconds: a soak of hours is not re-simulated to its end
+
+
+def compare_with_sim(sc: Scenario, ts: Timeseries, duration_s: float) -> dict[str, Any]:
+    """How far the fleet was from `pathsync sim` on the same scenario, at the end of the run or
+    after COMPARE_MAX_S if that comes first (`t_compared_s` says which)."""
+    res = simulate(sc, duration_s=min(duration_s, COMPARE_MAX_S))
+    sim_ts = res.timeseries
+    common = np.intersect1d(np.round(ts.t, 9), np.round(sim_ts.t, 9))
+    if common.size == 0:
+        return {}
+    ka = np.searchsorted(np.round(ts.t, 9), common)
+    kb = np.searchsorted(np.round(sim_ts.t, 9), common)
+    cols = [sim_ts.robots.index(r) for r in ts.robots]
+    dg = ts["gamma"][ka] - sim_ts["gamma"][kb][:, cols]
+    dv = ts["v"][ka] - sim_ts["v"][kb][:, cols]
+    last_a, last_b = ka[-1], kb[-1]
+    sp_fleet = spread(ts)[last_a]
+    sp_sim = spread(sim_ts)[last_b]
+
+    def nmax(x):
+        return float(np.nanmax(np.abs(x))) if np.isfinite(x).any() else None
+
+    return {"t_compared_s": float(common[-1]),
+            "final_speed_diff_mps": {r: float(dv[-1, i]) for i, r in enumerate(ts.robots)},
+            "final_spread_fleet": float(sp_fleet), "final_spread_sim": float(sp_sim),
+            "max_abs_gamma_diff": nmax(dg), "max_abs_speed_diff_mps": nmax(dv)}
+
+
+def fleet_metrics(sc: Scenario, rec: Recording, ts: Timeseries) -> dict[str, Any]:
+    per_robot = {}
+    for r in sc.robot_ids:
+        last = rec.last_telemetry(r)
+        per_robot[r] = {k: last.get(k) for k in ("ticks", "deadline_misses", "vd_out_of_range", "published",
+                                                  "rx", "drops", "degree")}
+    vd_count = sum(int(p["vd_out_of_range"] or 0) for p in per_robot.values())
+    if ts.t.size == 0:
+        return {"kind": "fleet", "robots": per_robot, "error": "no telemetry was recorded"}
+    m = scenario_metrics(sc, ts, vd_count)
+    # telemetry lost on the way (dropped under congestion): holes between a robot's first and last sample
+    missing = {}
+    for i, r in enumerate(ts.robots):
+        have = ~np.isnan(ts["v"][:, i])
+        idx = np.nonzero(have)[0]
+        missing[r] = int(idx[-1] - idx[0] + 1 - idx.size) if idx.size else 0
+    ticks = sum(int(p["ticks"] or 0) for p in per_robot.values())
+    misses = sum(int(p["deadline_misses"] or 0) for p in per_robot.values())
+    m.update(kind="fleet", robots=per_robot, s_messages_recorded=dict(rec.s_messages),
+             deadline_miss_fraction=misses / ticks if ticks else None,
+             dropped_on_wire=dict(rec.dropped), telemetry_samples_missing=missing)
+    return m

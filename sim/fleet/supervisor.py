@@ -1,0 +1,143 @@
+"""The launcher's children: start them, know when each ends, stop them (SIGTERM, then SIGKILL).
+
+Every child runs `python -m sim.cli ...` in its own session (process group), with its output in its
+own log and PATHSYNC_PARENT_PID in its environment, so that it dies with the launcher
+(`agent.lifetime.die_with_parent`).  A task per child awaits its exit and wakes whoever waits on
+`changed`; `aclose()` stops every child still running and awaits those tasks, so that none
+outlives the supervisor.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import os
+import signal
+import socket
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable
+
+from agent.lifetime import PARENT_ENV
+
+POLL_S = 0.05  # how often a readiness check (a port, a log line) is retried
+
+
+class FleetError(RuntimeError):
+    """The fleet could not be started or run."""
+
+
+def free_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def cli_command(*args: str) -> list[str]:
+    """`pathsync ARGS` as a child process runs it."""
+    return [sys.executable, "-m", "sim.cli", *args]
+
+
+@dataclass
+class Child:
+    role: str  # router | recorder | agent
+    name: str
+    proc: asyncio.subprocess.Process
+    resumed: bool = False  # a restarted robot's process that resumes the crashed state
+
+    @property
+    def pid(self) -> int:
+        return self.proc.pid
+
+    @property
+    def running(self) -> bool:
+        return self.proc.returncode is None
+
+
+class Supervisor:
+    def __init__(self, env_for: Callable[[str, str], dict[str, str]] | None = None) -> None:
+        self.env = dict(os.environ, **{PARENT_ENV: str(os.getpid())})
+        self.env.setdefault("PYTHONUNBUFFERED", "1")
+        self.env_for = env_for  # (role, name) -> extra environment (--secure: the child's own credentials)
+        self.children: list[Child] = []
+        self.changed = asyncio.Event()  # set whenever a child is started or ends
+        self._watchers: list[asyncio.Task[None]] = []
+
+    async def spawn(self, role: str, name: str, args: list[str], log: Path) -> Child:
+        env = self.env if self.env_for is None else dict(self.env, **self.env_for(role, name))
+        with open(log, "ab") as fh:
+            proc = await asyncio.create_subprocess_exec(*args, stdout=fh, stderr=fh, stdin=asyncio.subprocess.DEVNULL,
+                                                        env=env, start_new_session=True, cwd=os.getcwd())
+        child = Child(role, name, proc)
+        self.children.append(child)
+        self._watchers.append(asyncio.create_task(self._watch(child)))
+        self.changed.set()
+        return child
+
+    async def _watch(self, child: Child) -> None:
+        await child.proc.wait()
+        self.changed.set()
+
+    def of(self, role: str) -> list[Child]:
+        return [c for c in self.children if c.role == role]
+
+    async def terminate(self, children: list[Child], grace_s: float) -> None:
+        """SIGCONT and SIGTERM to each one running, SIGKILL to the process group of any still running
+        after grace_s; returns when all have ended."""
+        live = [c for c in children if c.running]
+        for c in live:
+            try:
+                os.killpg(c.pid, signal.SIGCONT)  # a paused child must run to see SIGTERM
+                c.proc.send_signal(signal.SIGTERM)
+            except ProcessLookupError:
+                pass
+        if not live:
+            return
+        try:
+            async with asyncio.timeout(grace_s):
+                for c in live:
+                    await c.proc.wait()
+        except TimeoutError:
+            for c in live:
+                if c.running:
+                    try:
+                        os.killpg(c.pid, signal.SIGKILL)
+                    except ProcessLookupError:
+                        pass
+            for c in live:
+                await c.proc.wait()
+
+    async def aclose(self, grace_s: float) -> None:
+        """Stop every child still running and await every watcher."""
+        await self.terminate(self.children, grace_s)
+        await asyncio.gather(*self._watchers)
+
+
+async def wait_for_port(port: int, timeout_s: float) -> None:
+    """Until something listens on 127.0.0.1:port."""
+    try:
+        async with asyncio.timeout(timeout_s):
+            while True:
+                try:
+                    _, w = await asyncio.open_connection("127.0.0.1", port)
+                    w.close()
+                    return
+                except OSError:
+                    await asyncio.sleep(POLL_S)
+    except TimeoutError:
+        raise FleetError(f"the router did not listen on port {port} within {timeout_s:g} s") from None
+
+
+async def wait_for_log_line(log: Path, text: str, child: Child, timeout_s: float) -> None:
+    """Until the child's log holds `text` (its readiness line); FleetError if it ends or times out."""
+    try:
+        async with asyncio.timeout(timeout_s):
+            while not (log.exists() and text in log.read_text(errors="replace")):
+                if not child.running:
+                    break
+                await asyncio.sleep(POLL_S)
+            else:
+                return
+    except TimeoutError:
+        pass
+    raise FleetError(f"the {child.role} did not start (see {log})")
