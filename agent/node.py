@@ -24,10 +24,10 @@ from typing import Callable
 import msgpack
 import numpy as np
 
-from agent.closedloop import PSI, S, V, R, X, Y, Coordination, Evaluation, evaluate
+from agent.closedloop import S, Coordination, Evaluation, evaluate
 from agent.config import RobotConfig
-from agent.frenet import wrap_angle
 from agent.messages import Drop, SMessage, decode_s
+from agent.record import RECORD_COLUMNS, record_values
 from agent.paths import PathOf
 from agent.rk4 import rk4_step
 from agent.speed import outside_limits
@@ -230,15 +230,11 @@ class RobotNode:
         return ev
 
     def telemetry(self, t: float, n: int, ev: Evaluation) -> bytes:
-        y = self.state
-        sample = {
-            "id": self.id, "seq": n, "t": t,
-            "x": float(y[X]), "y": float(y[Y]), "psi": float(wrap_angle(y[PSI])), "s": float(y[S]),
-            "gamma": float(ev.gamma), "x1": float(ev.x1), "y1": float(ev.y1), "psi1": float(ev.psi1),
-            "v": float(y[V]), "vd": float(ev.vd), "r": float(y[R]), "F": float(ev.F), "N": float(ev.N),
-            "V2": float(ev.V2),
+        sample = {"id": self.id, "seq": n, "t": t}
+        sample.update(zip(RECORD_COLUMNS, map(float, record_values(self.state, ev, self.coord.lam, self.coord.phi))))
+        sample.update({
             "degree": self.degree, "ticks": self.count.ticks, "deadline_misses": self.count.deadline_misses,
             "vd_out_of_range": self.count.vd_out_of_range, "published": self.count.published,
             "rx": dict(self.count.rx), "drops": dict(self.count.drops),
-        }
+        })
         return msgpack.packb(sample)

@@ -23,12 +23,12 @@ from typing import Callable
 
 import numpy as np
 
-from agent.closedloop import PSI, S, V, R, X, Y, Evaluation, evaluate
+from agent.closedloop import S, Evaluation, evaluate
 from agent.coordination import coordination_state
-from agent.frenet import wrap_angle
 from agent.rk4 import rk4_step
 from agent.speed import outside_limits
 from sim.scenario import Scenario
+from agent.record import record_values
 from sim.results.timeseries import COLUMNS, Timeseries
 
 
@@ -56,11 +56,6 @@ def use_kernel(n_robots: int, accelerate: bool | None = None) -> bool:
     except ImportError:
         return False
     return True
-
-
-def _record_values(y: np.ndarray, ev: Evaluation) -> dict[str, np.ndarray]:
-    return {"x": y[X], "y": y[Y], "psi": wrap_angle(y[PSI]), "s": y[S], "gamma": ev.gamma, "x1": ev.x1,
-            "y1": ev.y1, "psi1": ev.psi1, "v": y[V], "vd": ev.vd, "r": y[R], "F": ev.F, "N": ev.N, "V2": ev.V2}
 
 
 def simulate(sc: Scenario, *, duration_s: float | None = None, record_every: int | None = None,
@@ -109,7 +104,8 @@ def simulate(sc: Scenario, *, duration_s: float | None = None, record_every: int
             out_of_range += kern.advance(y, chunk, rec_now)
             if rec_now:
                 times[k] = n * dt
-                for c, vals in _record_values(y_at_n, Evaluation(None, *kern.rec)).items():
+                ev = Evaluation(None, *kern.rec)
+                for c, vals in zip(COLUMNS, record_values(y_at_n, ev, coord.lam, coord.phi)):
                     cols[c][k] = vals
                 k += 1
             if progress is not None and n % progress_every == 0:
@@ -128,7 +124,7 @@ def simulate(sc: Scenario, *, duration_s: float | None = None, record_every: int
         out_of_range += int(np.count_nonzero(outside_limits(ev.vd, vmin, vmax)))
         if record and n % every == 0:
             times[k] = n * dt
-            for c, vals in _record_values(y, ev).items():
+            for c, vals in zip(COLUMNS, record_values(y, ev, coord.lam, coord.phi)):
                 cols[c][k] = vals
             k += 1
         if progress is not None and n % progress_every == 0:

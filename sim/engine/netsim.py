@@ -28,15 +28,14 @@ from typing import Callable
 
 import numpy as np
 
-from agent.closedloop import PSI, S, V, R, X, Y
 from agent.faults import FaultSchedule, NodeChange
-from agent.frenet import wrap_angle
 from agent.messages import Drop
 from agent.node import NodeOptions, RobotNode
 from agent.speed import outside_limits
 from sim.engine.network import Event, SimNetwork
 from sim.engine.nodefaults import NodeFaultQueue, apply, planned_changes
 from sim.scenario import Scenario
+from agent.record import record_values
 from sim.results.timeseries import COLUMNS, Timeseries
 
 
@@ -158,9 +157,7 @@ class NetSim:
                 else:
                     continue
                 if rec:
-                    vals = (y[X], y[Y], wrap_angle(y[PSI]), y[S], y[S] / lam[i] - phi[i], ev.x1, ev.y1, ev.psi1,
-                            y[V], ev.vd, y[R], ev.F, ev.N, ev.V2)
-                    for c, v in zip(COLUMNS, vals):
+                    for c, v in zip(COLUMNS, record_values(y, ev, lam[i], phi[i])):
                         cols[c][k, i] = float(v)
             if rec:
                 times[k] = t

@@ -10,7 +10,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-COLUMNS = ("x", "y", "psi", "s", "gamma", "x1", "y1", "psi1", "v", "vd", "r", "F", "N", "V2")
+from agent.record import RECORD_COLUMNS as COLUMNS
 HEADER = ("t", "robot") + COLUMNS
 
 
