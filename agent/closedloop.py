@@ -25,7 +25,6 @@ from agent.paths import Frame, PathOf, PathSet
 from agent.speed import speed_force
 
 X, Y, PSI, V, R, S = range(6)
-STATE_ROWS = ("X", "Y", "psiB", "v", "r", "s")
 
 
 class Coordination(NamedTuple):

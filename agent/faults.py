@@ -1,9 +1,10 @@
 """The fault model: what the network and the robots do wrong, when, and to which links.
 
 Pure data and pure functions: no I/O and no clock.  The simulated network
-(`sim.engine.network`) and, later, each robot's receive path in the fleet ask the same
-questions of the same `FaultSchedule`, per directed link (sender -> receiver),
-so one message can reach one neighbour and not another.
+(`sim.engine.network`) and each robot's receive path in the fleet (`agent.faultylink`) ask the
+same questions of the same `FaultSchedule`, through one `agent.linkfaults.LinkFaultReceiver`
+per robot, per directed link (sender -> receiver), so one message can reach one neighbour and
+not another.
 
 Every fault holds for a window of time [start_s, end_s) (end_s defaults to
 forever) and, for link faults, to a link selector: one directed link

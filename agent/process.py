@@ -43,10 +43,14 @@ from agent.lifetime import die_with_parent, parent_pid
 from agent.faultylink import FaultyLinks
 from agent.messages import Drop
 from agent.node import NodeOptions, RobotNode
-from agent.transport import ZenohTransport
+from agent.transport import Transport, ZenohTransport
 from agent.zconfig import DEFAULT_ROUTER, zenoh_config
 
 CATCH_UP_S = 0.5  # simulated seconds
+# the resync event after a SIGCONT is published this many ticks later: a put right after SIGCONT was
+# lost on the wire in testing
+RESYNC_EVENT_DELAY_TICKS = 20
+LAST_SAMPLES_S = 0.1  # wall seconds between the last tick and the session's close
 RESUME_KEYS = ("x", "y", "psi", "v", "r", "s")  # the state rows [X, Y, psiB, v, r, s], as in telemetry
 # Zenoh's runtimes for a robot process (read from ZENOH_RUNTIME when the first session opens;
 # an environment that sets ZENOH_RUNTIME wins, and ZENOH_RUNTIME='()' gives Zenoh's defaults).  A
@@ -116,7 +120,7 @@ class AgentProcess:
         if self.schedule is not None and self.schedule.has_link_faults:
             self.links = FaultyLinks(self, self.schedule, config.seed, opts.robot, list(self.node.neighbours),
                                      lambda: None if self.clock is None else self.clock.now_s(), self._emit)
-        self.transport: ZenohTransport | None = None
+        self.transport: Transport | None = None
         # how late each tick started after its due time, wall ms: a histogram and the largest
         self.late_hist = [0] * (LATE_BINS + 1)
         self.late_max_ms = 0.0
@@ -282,8 +286,7 @@ class AgentProcess:
                 self.late_max_ms = late_ms
             if self.continued and late > dt:  # it was stopped: go on from now, with the state it held
                 skip_to = max(n, math.ceil(self.clock.now_s() / dt - 1e-9))
-                # published a few ticks later: a put right after SIGCONT was lost on the wire in testing
-                deferred = (skip_to + 20, self.clock.now_s(), f"tick {n} -> {skip_to}: {late:.3f} s behind")
+                deferred = (skip_to + RESYNC_EVENT_DELAY_TICKS, self.clock.now_s(), f"tick {n} -> {skip_to}: {late:.3f} s behind")
                 print(f"agent {self.opts.robot}: continued {late:.3f} s behind, resync tick {n} -> {skip_to}",
                       file=sys.stderr)
                 n = skip_to
@@ -303,7 +306,7 @@ class AgentProcess:
             self.links.close()
             self.event("link_faults", self.opts.robot, " ".join(f"{k}={v}" for k, v in self.links.counts.items()))
         self.event("stop", self.opts.robot, f"tick {n}")
-        await asyncio.sleep(0.1)  # let the last samples leave before the session closes
+        await asyncio.sleep(LAST_SAMPLES_S)  # let the last samples leave before the session closes
         self.transport.close()
         self.write_trace()
         c = self.node.count

@@ -37,6 +37,9 @@ class Inbound(Protocol):
 
 
 class Transport(Protocol):
+    """A robot's end of the network: ZenohTransport in real time, sim.engine.network.SimTransport in
+    virtual time.  The robot process and the networked simulator hold their robot's transport as one."""
+
     def publish_s(self, payload: bytes) -> None: ...
 
     def poll(self) -> None:

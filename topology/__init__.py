@@ -1,1 +1,2 @@
-"""The communication graph: topology files, neighbour sets and the sparse Laplacian."""
+"""The communication graph (topology files, neighbour sets, the sparse Laplacian) and the reading of
+user files field by field (fields.py).  Imports nothing of this project's."""

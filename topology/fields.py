@@ -1,9 +1,10 @@
 """Reading user files (TOML) field by field, with one-line errors naming the file and the field.
 
-A `Table` wraps one TOML table.  Each `get` checks a field's type and range and
-records the problem instead of raising, so that one run of `pathsync check`
-reports every problem of a file; `finish()` adds unknown keys (with the nearest
-known key, to catch typos) and raises `InputError` if anything was wrong.
+A `Table` wraps one TOML table.  Each getter (`number`, `integer`, `string`, `boolean`, `vector`,
+`array`, `table`) checks a field's type and range and records the problem in the shared `Errors`
+instead of raising, so that one run of `pathsync check` reports every problem of a file;
+`finish()` records every unknown key (with the nearest known key, to catch typos), and
+`Errors.raise_if_any()` raises one `InputError` holding them all.
 
 A getter never returns a placeholder object: a missing or ill-typed required
 field is recorded as a problem and read as NaN (numbers), 0 (integers), ''

@@ -8,8 +8,8 @@ the path's own `frame_many` on a float s; the RK4 stages and combination are
 with `prange`), the neighbour sums of eq. (13) as a CSR row walk in the order
 scipy's `A @ gamma` sums them, and the dispatch from a robot to its kind of path.
 
-Import it only when numba is installed (`available()` says); sim.engine.ideal falls
-back to the numpy path otherwise.
+Import it only when numba is installed: `sim.engine.ideal.use_kernel` tries the import and
+falls back to the numpy path when it fails.
 """
 
 from __future__ import annotations
@@ -54,8 +54,6 @@ def _jit(fn=None, *, parallel: bool = False):
             numba.config.CACHE_DIR = saved
     return wrap if fn is None else wrap(fn)
 
-
-njit = _jit
 
 
 class Fleet(NamedTuple):

@@ -31,6 +31,7 @@ import numpy as np
 from agent.faults import FaultSchedule, NodeChange
 from agent.messages import Drop
 from agent.node import NodeOptions, RobotNode
+from agent.transport import Transport
 from agent.speed import outside_limits
 from sim.engine.network import Event, SimNetwork
 from sim.engine.nodefaults import NodeFaultQueue, apply, planned_changes
@@ -92,7 +93,7 @@ class NetSim:
             self._start(r, None)
 
     def _start(self, robot: str, state: np.ndarray | None) -> None:
-        tr = self.net.attach(robot, _Inbound(self, robot))
+        tr: Transport = self.net.attach(robot, _Inbound(self, robot))
         node = RobotNode(self.configs[robot], tr.publish_s, tr.publish_telemetry, self.opts, on_event=self.net.log)
         if state is not None:
             node.state = state.copy()

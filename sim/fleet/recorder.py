@@ -26,9 +26,9 @@ from agent.messages import Drop, all_alive_keys, all_keys, decode_s, robot_of_ke
 from agent.lifetime import die_with_parent
 from agent.zconfig import zenoh_config
 
-FLUSH_S = 0.25
-RECORDER_NICE = 5
-DRAIN_S = 0.01
+FLUSH_S = 0.25  # wall seconds between two flushes of the MCAP file (what a crash may lose)
+RECORDER_NICE = 5  # the recorder yields the CPU to the robots
+DRAIN_S = 0.01  # wall seconds between two drains of Zenoh's queue
 QUEUE = 1 << 16  # samples Zenoh holds for the recorder between two drains
 _U32 = 2**32
 _U63 = 2**63 - 1
