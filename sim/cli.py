@@ -286,9 +286,9 @@ def build_parser() -> argparse.ArgumentParser:
 
     # the subsystems that own their subcommands: each registered here, none by another
     from sim.docker import compose, conductor, hostfaults
-    from sim import sweep
+    from sim.sweep import command as sweep_command
 
-    sweep.add_subcommand(sub)
+    sweep_command.add_subcommand(sub)
     compose.add_subcommand(sub)
     conductor.add_subcommand(sub)
     hostfaults.add_subcommand(sub)

@@ -77,8 +77,9 @@ import math
 from typing import Any, Sequence
 
 from agent.faults import (DISTRIBUTIONS, INF, RESTART_STATES, SHAPES, AgentSettings, Crash, Cut, Delay,
-                          Duplicate, FaultSchedule, GilbertElliott, Link, Links, Loss, Pause, Reorder, Restart,
-                          SwitchedEdge, Switching, Window, bridge, groups_cut, halves, isolate, parse_link)
+                          Duplicate, FaultSchedule, GilbertElliott, Links, Loss, Pause, Reorder, Restart,
+                          SwitchedEdge, Switching, Window, parse_link)
+from agent.partitions import Link, bridge, groups_cut, halves, isolate
 from topology.fields import Errors, Table
 
 

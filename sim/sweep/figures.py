@@ -1,0 +1,99 @@
+"""A sweep's figures: heatmaps over two params, line plots over one."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any, Sequence
+
+from sim.sweep.grid import Param, value_text
+
+MAX_ANNOTATED = 15  # heatmap cells carry their value up to this many rows and columns
+
+
+# -- figures -------------------------------------------------------------------------------------
+def write_figures(d: Path, params: Sequence[Param], rows: Sequence[dict[str, Any]]) -> list[Path]:
+    """Two params: heatmaps of settling time to 1e-2 and of final spread (log colour); one: line plots.
+    A param with a single value is a constant, not an axis."""
+    consts = [p for p in params if len(p.values) == 1]
+    params = [p for p in params if len(p.values) > 1] or list(params[:1])
+    note = ", ".join(f"{p.name}={value_text(rows[0][p.name])}" for p in consts if p not in params) if rows else ""
+    note = f"\n({note})" if note else ""
+    if len(params) not in (1, 2):
+        return []
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+    from matplotlib.colors import LogNorm
+
+    def arr(key: str) -> np.ndarray:
+        return np.array([np.nan if r.get(key) is None else float(r[key]) for r in rows])
+
+    out: list[Path] = []
+
+    def save(fig: Any, name: str) -> None:
+        fig.tight_layout()
+        p = d / name
+        fig.savefig(p, dpi=100, metadata={"Software": None})
+        plt.close(fig)
+        out.append(p)
+
+    if len(params) == 1:
+        x = np.array([float(r[params[0].name]) for r in rows])
+        fig, ax = plt.subplots(figsize=(6.5, 4))
+        for key, label in (("settling_time_1e-2_s", "to 1e-2"), ("settling_time_1e-3_s", "to 1e-3")):
+            y = arr(key)
+            line, = ax.plot(x, y, "o-", label=label)
+            never = np.isnan(y)
+            if never.any():
+                ax.plot(x[never], np.zeros(never.sum()), "x", color=line.get_color())
+        ax.set_xlabel(params[0].name)
+        ax.set_ylabel("settling time of the spread (s)")
+        ax.set_title("settling time (x on the axis: never settled by the horizon)" + note, fontsize=9)
+        ax.legend(fontsize=8)
+        save(fig, "sweep_settling_time.png")
+        fig, ax = plt.subplots(figsize=(6.5, 4))
+        y = arr("final_spread")
+        ax.semilogy(x, np.maximum(y, 1e-16), "o-")
+        ax.axhline(1e-2, color="0.5", ls=":", lw=0.8)
+        ax.set_xlabel(params[0].name)
+        ax.set_ylabel("final spread max gamma - min gamma")
+        ax.set_title("final coordination spread (dotted: 1e-2)" + note, fontsize=9)
+        save(fig, "sweep_final_spread.png")
+        return out
+
+    p0, p1 = params
+    n0, n1 = len(p0.values), len(p1.values)
+    xs = [value_text(v) for v in sorted({r[p1.name] for r in rows}, key=float)]
+    ys = [value_text(v) for v in sorted({r[p0.name] for r in rows}, key=float)]
+    annotate = n0 <= MAX_ANNOTATED and n1 <= MAX_ANNOTATED
+
+    def heat(key: str, name: str, title: str, log: bool, fmt: str) -> None:
+        z = arr(key).reshape(n0, n1)
+        fig, ax = plt.subplots(figsize=(1.2 + 0.9 * max(n1, 4), 1.0 + 0.7 * max(n0, 4)))
+        cmap = plt.get_cmap("viridis").with_extremes(bad="0.8")
+        masked = np.ma.masked_invalid(np.maximum(z, 1e-16) if log else z)
+        norm = None
+        if log and masked.count():
+            norm = LogNorm(vmin=float(masked.min()), vmax=max(float(masked.max()), float(masked.min()) * 10))
+        im = ax.imshow(masked, origin="lower", aspect="auto", cmap=cmap, norm=norm)
+        fig.colorbar(im, ax=ax, label=title)
+        ax.set_xticks(range(n1), xs, rotation=45 if n1 > 6 else 0, fontsize=8)
+        ax.set_yticks(range(n0), ys, fontsize=8)
+        ax.set_xlabel(p1.name)
+        ax.set_ylabel(p0.name)
+        ax.set_title(title + ("  (grey: never settled)" if not log else "") + note, fontsize=9)
+        if annotate:
+            for i in range(n0):
+                for j in range(n1):
+                    v = z[i, j]
+                    ax.text(j, i, "never" if np.isnan(v) else format(v, fmt), ha="center", va="center",
+                            fontsize=7, color="w" if not np.isnan(v) else "k")
+        save(fig, name)
+
+    heat("settling_time_1e-2_s", "heatmap_settling_time_1e-2.png", "settling time to spread < 1e-2 (s)", False, ".1f")
+    heat("final_spread", "heatmap_final_spread.png", "final spread (log scale)", True, ".1e")
+    return out
+
+
