@@ -153,153 +153,164 @@ def _entries(top: Table, key: str) -> list[Table]:
     return [Table(x, f"{top.field(key)}[{i}]", top.errors) for i, x in enumerate(raw)]
 
 
+# -- one parser per fault kind: (its table, the robots) -> the fault -----------------------------
+def _delay(t: Table, robots: Sequence[str]) -> Delay:
+    w, links = _window(t), _selector(t, robots)
+    d = t.number("delay_s", 0.0, nonnegative=True)
+    j = t.number("jitter_s", 0.0, nonnegative=True)
+    dist = t.string("distribution", "uniform" if t.has("jitter_s") else "none", choices=DISTRIBUTIONS)
+    return Delay(w, links, d, j, dist)
+
+
+def _loss(t: Table, robots: Sequence[str]) -> Loss:
+    w, links = _window(t), _selector(t, robots)
+    return Loss(w, links, _probability(t, "p"))
+
+
+def _gilbert_elliott(t: Table, robots: Sequence[str]) -> GilbertElliott:
+    w, links = _window(t), _selector(t, robots)
+    p = _probability(t, "p")
+    r = _probability(t, "r", 1.0 - p if isinstance(p, float) and math.isfinite(p) else 1.0)
+    return GilbertElliott(w, links, p, r, _probability(t, "1-h", 1.0), _probability(t, "1-k", 0.0))
+
+
+def _duplicate(t: Table, robots: Sequence[str]) -> Duplicate:
+    w, links = _window(t), _selector(t, robots)
+    return Duplicate(w, links, _probability(t, "p"))
+
+
+def _reorder(t: Table, robots: Sequence[str]) -> Reorder:
+    w, links = _window(t), _selector(t, robots)
+    p = _probability(t, "p")
+    return Reorder(w, links, p, t.number("hold_s", positive=True))
+
+
+def _cut(t: Table, robots: Sequence[str]) -> Cut:
+    w, links = _window(t), _selector(t, robots, default_all=False)
+    return Cut(w, links, "cut")
+
+
+def _groups(t: Table, robots: Sequence[str]) -> frozenset[Link]:
+    groups = t.array("groups")
+    ok = isinstance(groups, list) and all(isinstance(g, list) and all(isinstance(r, str) for r in g)
+                                          for g in groups) and groups
+    if not ok:
+        t.errors.add(t.field("groups"), "expected an array of arrays of robot ids")
+        return frozenset()
+    seen: set[str] = set()
+    for gi, g in enumerate(groups):
+        for r in g:
+            if r not in robots:
+                t.errors.add(f"{t.field('groups')}[{gi}]", f"no robot {r!r} in this scenario")
+            elif r in seen:
+                t.errors.add(f"{t.field('groups')}[{gi}]", f"robot {r!r} is in two groups")
+            seen.add(r)
+    return groups_cut(robots, groups)
+
+
+def _partition(t: Table, robots: Sequence[str]) -> Cut:
+    w = _window(t)
+    shape = t.string("shape", choices=SHAPES)
+    cut: frozenset[Link] = frozenset()
+    label = f"partition {shape}"
+    if shape == "halves":
+        cut = halves(robots)
+    elif shape == "isolate":
+        r = _robot(t, robots)
+        if r in robots:
+            cut = isolate(robots, r)
+            label += f" {r}"
+    elif shape == "bridge":
+        via = _robot(t, robots, "bridge") if t.has("bridge") else None
+        if via is None or via in robots:
+            cut = bridge(robots, via)
+            label += f" {via}" if via else ""
+    elif shape == "groups":
+        cut = _groups(t, robots)
+    return Cut(w, Links(cut), label)
+
+
+def _intervals(et: Table) -> tuple[tuple[float, float], ...]:
+    on = et.array("on")
+    iv = []
+    for k, pair in enumerate(on if isinstance(on, list) else []):
+        if (not isinstance(pair, list) or len(pair) != 2
+                or not all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in pair)
+                or not pair[1] > pair[0]):
+            et.errors.add(f"{et.field('on')}[{k}]", "expected [start_s, end_s] with end_s > start_s")
+        else:
+            iv.append((float(pair[0]), float(pair[1])))
+    return tuple(iv)
+
+
+def _switching(t: Table, robots: Sequence[str]) -> Switching:
+    w = _window(t)
+    periodic = t.has("period_s") or t.has("on_s")
+    period = t.number("period_s", positive=True) if periodic else 0.0
+    on_s = t.number("on_s", positive=True) if periodic else 0.0
+    if periodic and isinstance(period, float) and isinstance(on_s, float) and on_s > period:
+        t.errors.add(t.field("on_s"), f"must not exceed period_s = {period:g}, got {on_s:g}")
+    edges = []
+    raw = t.array("edges")
+    if isinstance(raw, list) and not raw:
+        t.errors.add(t.field("edges"), "must list at least one edge")
+    for i, e in enumerate(raw if isinstance(raw, list) else []):
+        et = Table(e, f"{t.field('edges')}[{i}]", t.errors)
+        sel = _selector(et, robots, default_all=False).links or frozenset()
+        edges.append(SwitchedEdge(sel, None, et.number("phase_s", 0.0)) if periodic
+                     else SwitchedEdge(sel, _intervals(et)))
+        et.finish()
+    return Switching(w, tuple(edges), period, on_s)
+
+
+def _crash(t: Table, robots: Sequence[str]) -> Crash:
+    return Crash(_robot(t, robots), t.number("at_s", nonnegative=True))
+
+
+def _restart(t: Table, robots: Sequence[str]) -> Restart:
+    return Restart(_robot(t, robots), t.number("at_s", nonnegative=True),
+                   t.string("state", "fresh", choices=RESTART_STATES))
+
+
+def _pause(t: Table, robots: Sequence[str]) -> Pause:
+    r = _robot(t, robots)
+    return Pause(r, _window(t, require_end=True))
+
+
+def _agent(a: Table) -> AgentSettings:
+    settings = AgentSettings(a.boolean("detect_failures", True), a.number("stale_timeout_s", 0.5, positive=True),
+                             a.boolean("compensate_delay", False), a.boolean("liveliness", True))
+    a.finish()
+    return settings
+
+
+def _all(table: Table, key: str, robots: Sequence[str], parse) -> tuple:
+    """Every [[faults.KEY]] entry, each read by `parse` and checked for unknown keys."""
+    out = []
+    for t in _entries(table, key):
+        out.append(parse(t, robots))
+        t.finish()
+    return tuple(out)
+
+
 def parse_faults(table: Table, robots: Sequence[str]) -> FaultSchedule | None:
     """Read a [faults] table against the scenario's robots; problems go to table.errors
     (one line each, 'FILE: faults.KIND[i].FIELD: message').  None if anything was wrong."""
     errors = table.errors
     n0 = len(errors.problems)
     robots = tuple(robots)
-
-    a = table.table("agent", required=False)
-    agent = AgentSettings(a.boolean("detect_failures", True), a.number("stale_timeout_s", 0.5, positive=True),
-                          a.boolean("compensate_delay", False), a.boolean("liveliness", True))
-    a.finish()
-
-    delays = []
-    for t in _entries(table, "delay"):
-        w, links = _window(t), _selector(t, robots)
-        d = t.number("delay_s", 0.0, nonnegative=True)
-        j = t.number("jitter_s", 0.0, nonnegative=True)
-        dist = t.string("distribution", "uniform" if t.has("jitter_s") else "none", choices=DISTRIBUTIONS)
-        t.finish()
-        delays.append(Delay(w, links, d, j, dist))
-
-    losses = []
-    for t in _entries(table, "loss"):
-        w, links = _window(t), _selector(t, robots)
-        p = _probability(t, "p")
-        t.finish()
-        losses.append(Loss(w, links, p))
-
-    bursts = []
-    for t in _entries(table, "gilbert_elliott"):
-        w, links = _window(t), _selector(t, robots)
-        p = _probability(t, "p")
-        r = _probability(t, "r", 1.0 - p if isinstance(p, float) and math.isfinite(p) else 1.0)
-        h = _probability(t, "1-h", 1.0)
-        k = _probability(t, "1-k", 0.0)
-        t.finish()
-        bursts.append(GilbertElliott(w, links, p, r, h, k))
-
-    dups = []
-    for t in _entries(table, "duplicate"):
-        w, links = _window(t), _selector(t, robots)
-        p = _probability(t, "p")
-        t.finish()
-        dups.append(Duplicate(w, links, p))
-
-    reorders = []
-    for t in _entries(table, "reorder"):
-        w, links = _window(t), _selector(t, robots)
-        p = _probability(t, "p")
-        hold = t.number("hold_s", positive=True)
-        t.finish()
-        reorders.append(Reorder(w, links, p, hold))
-
-    cuts = []
-    for t in _entries(table, "cut"):
-        w, links = _window(t), _selector(t, robots, default_all=False)
-        t.finish()
-        cuts.append(Cut(w, links, "cut"))
-
-    for t in _entries(table, "partition"):
-        w = _window(t)
-        shape = t.string("shape", choices=SHAPES)
-        cut: frozenset[Link] = frozenset()
-        label = f"partition {shape}"
-        if shape == "halves":
-            cut = halves(robots)
-        elif shape == "isolate":
-            r = _robot(t, robots)
-            if r in robots:
-                cut = isolate(robots, r)
-                label += f" {r}"
-        elif shape == "bridge":
-            via = _robot(t, robots, "bridge") if t.has("bridge") else None
-            if via is None or via in robots:
-                cut = bridge(robots, via)
-                label += f" {via}" if via else ""
-        elif shape == "groups":
-            groups = t.array("groups")
-            ok = isinstance(groups, list) and all(isinstance(g, list) and all(isinstance(r, str) for r in g)
-                                                  for g in groups) and groups
-            if not ok:
-                errors.add(t.field("groups"), "expected an array of arrays of robot ids")
-            else:
-                seen: set[str] = set()
-                for gi, g in enumerate(groups):
-                    for r in g:
-                        if r not in robots:
-                            errors.add(f"{t.field('groups')}[{gi}]", f"no robot {r!r} in this scenario")
-                        elif r in seen:
-                            errors.add(f"{t.field('groups')}[{gi}]", f"robot {r!r} is in two groups")
-                        seen.add(r)
-                cut = groups_cut(robots, groups)
-        t.finish()
-        cuts.append(Cut(w, Links(cut), label))
-
-    switching = []
-    for t in _entries(table, "switching"):
-        w = _window(t)
-        periodic = t.has("period_s") or t.has("on_s")
-        period = t.number("period_s", positive=True) if periodic else 0.0
-        on_s = t.number("on_s", positive=True) if periodic else 0.0
-        if periodic and isinstance(period, float) and isinstance(on_s, float) and on_s > period:
-            errors.add(t.field("on_s"), f"must not exceed period_s = {period:g}, got {on_s:g}")
-        edges = []
-        raw = t.array("edges")
-        if isinstance(raw, list) and not raw:
-            errors.add(t.field("edges"), "must list at least one edge")
-        for i, e in enumerate(raw if isinstance(raw, list) else []):
-            et = Table(e, f"{t.field('edges')}[{i}]", errors)
-            sel = _selector(et, robots, default_all=False).links or frozenset()
-            if periodic:
-                phase = et.number("phase_s", 0.0)
-                edges.append(SwitchedEdge(sel, None, phase))
-            else:
-                on = et.array("on")
-                iv = []
-                for k, pair in enumerate(on if isinstance(on, list) else []):
-                    if (not isinstance(pair, list) or len(pair) != 2
-                            or not all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in pair)
-                            or not pair[1] > pair[0]):
-                        errors.add(f"{et.field('on')}[{k}]", "expected [start_s, end_s] with end_s > start_s")
-                    else:
-                        iv.append((float(pair[0]), float(pair[1])))
-                edges.append(SwitchedEdge(sel, tuple(iv)))
-            et.finish()
-        t.finish()
-        switching.append(Switching(w, tuple(edges), period, on_s))
-
-    crashes = []
-    for t in _entries(table, "crash"):
-        crashes.append(Crash(_robot(t, robots), t.number("at_s", nonnegative=True)))
-        t.finish()
-    restarts = []
-    for t in _entries(table, "restart"):
-        restarts.append(Restart(_robot(t, robots), t.number("at_s", nonnegative=True),
-                                t.string("state", "fresh", choices=RESTART_STATES)))
-        t.finish()
-    pauses = []
-    for t in _entries(table, "pause"):
-        r = _robot(t, robots)
-        pauses.append(Pause(r, _window(t, require_end=True)))
-        t.finish()
+    agent = _agent(table.table("agent", required=False))
+    delays, losses, bursts, dups, reorders = (_all(table, k, robots, f) for k, f in (
+        ("delay", _delay), ("loss", _loss), ("gilbert_elliott", _gilbert_elliott), ("duplicate", _duplicate),
+        ("reorder", _reorder)))
+    cuts = _all(table, "cut", robots, _cut) + _all(table, "partition", robots, _partition)
+    switching, crashes, restarts, pauses = (_all(table, k, robots, f) for k, f in (
+        ("switching", _switching), ("crash", _crash), ("restart", _restart), ("pause", _pause)))
     table.finish()
     if len(errors.problems) > n0:
         return None
-    sched = FaultSchedule(tuple(delays), tuple(losses), tuple(bursts), tuple(dups), tuple(reorders), tuple(cuts),
-                          tuple(switching), tuple(crashes), tuple(restarts), tuple(pauses), agent, table.data)
+    sched = FaultSchedule(delays, losses, bursts, dups, reorders, cuts, switching, crashes, restarts, pauses, agent,
+                          table.data)
     _check_lives(sched, errors, table.where)
     return None if len(errors.problems) > n0 else sched
 
