@@ -71,9 +71,25 @@ def parse_scenario(data: Any, name: str, base_dir: FsPath, errors: Errors, *, de
     rate = top.number("record_rate_hz", 10.0, positive=True)
     allow_disc = top.boolean("allow_disconnected", False)
     check_run(errors, duration, dt, rate)
+    topology = _topology(top, base_dir, allow_disc)
+    speed = _speed(top.table("speed"))
+    g = top.table("gains")
+    gains = Gains(*(g.number(k, positive=True) for k in ("k0", "epsilon", "k1", "k2", "k3", "k4")))
+    g.finish()
+    robots = _robots(top, topology, speed)
+    # the fault plan, read once here and checked against the robots it names
+    faults_raw = top.raw("faults", {})
+    plan = parse_faults(Table(faults_raw, "faults", errors), topology.robots) if topology is not None else None
+    top.finish()
+    if errors.count > n0 or topology is None or speed is None:
+        return None
+    return Scenario(sc_name, fleet, seed, duration, dt, rate, allow_disc, topology, speed, gains, tuple(robots),
+                    source=name, faults=plan if faults_raw else None)
 
-    # topology: a table embedded here, or a file named relative to this scenario
-    topology: Topology | None = None
+
+def _topology(top: Table, base_dir: FsPath, allow_disc: bool) -> Topology | None:
+    """A topology table embedded here, or a file named relative to this scenario."""
+    errors = top.errors
     traw = top.raw("topology")
     if isinstance(traw, str):
         tpath = base_dir / traw
@@ -81,31 +97,58 @@ def parse_scenario(data: Any, name: str, base_dir: FsPath, errors: Errors, *, de
         try:
             topology = parse_topology(Table(read_toml(tpath), "", terrs), allow_disconnected=allow_disc)
             terrs.raise_if_any()
+            return topology
         except InputError as exc:
             errors.extend(exc.problems)
             errors.add("topology", f"topology file {short_repr(traw, 200)} is not valid")
-            topology = None
-    elif isinstance(traw, dict):
-        topology = parse_topology(Table(traw, "topology", errors), allow_disconnected=allow_disc)
-    elif "topology" in top.data:
+            return None
+    if isinstance(traw, dict):
+        return parse_topology(Table(traw, "topology", errors), allow_disconnected=allow_disc)
+    if "topology" in top.data:
         errors.add("topology", f"expected a topology table or the name of a topology file, got {describe(traw)}")
+    return None
 
-    sp = top.table("speed")
+
+def _speed(sp: Table) -> SpeedProfile | None:
+    """The [speed] table; None if any of it is wrong (the robots' vd ranges are then not judged)."""
     vmin = sp.number("vmin_mps", positive=True)
     vmax = sp.number("vmax_mps", positive=True)
     va = sp.number("va_hat", positive=True)
     vb = sp.number("vb_hat", positive=True)
     sp.finish()
-    speed_ok = all(math.isfinite(x) for x in (vmin, vmax, va, vb))
-    if speed_ok:
-        sp.check("vmax_mps", vmax > vmin, f"must exceed vmin_mps = {vmin:g}, got {vmax:g}")
-        sp.check("vb_hat", vb < va, f"must be below va_hat = {va:g} (the paper requires va > vb > 0), got {vb:g}")
-        speed_ok = vmax > vmin and vb < va
+    if not all(math.isfinite(x) for x in (vmin, vmax, va, vb)):
+        return None
+    sp.check("vmax_mps", vmax > vmin, f"must exceed vmin_mps = {vmin:g}, got {vmax:g}")
+    sp.check("vb_hat", vb < va, f"must be below va_hat = {va:g} (the paper requires va > vb > 0), got {vb:g}")
+    return SpeedProfile(vmin, vmax, va, vb) if vmax > vmin and vb < va else None
 
-    g = top.table("gains")
-    gains = Gains(*(g.number(k, positive=True) for k in ("k0", "epsilon", "k1", "k2", "k3", "k4")))
-    g.finish()
 
+def _robot_ids(top: Table, rtab: Table, topology: Topology | None, default_path: bool) -> list[str]:
+    """The robots to read entries for: the topology's (each entry checked against it), or, with an unusable
+    topology, the entries given."""
+    errors = top.errors
+    if topology is None:
+        return list(rtab.data)
+    for rid in rtab.data:
+        if rid not in topology.index:
+            hint = ""
+            if not errors.full and len(topology.robots) <= MAX_HINT_ROBOTS:
+                close = difflib.get_close_matches(rid, topology.robots, n=1, cutoff=0.6)
+                hint = f" (did you mean {close[0]!r}?)" if close else ""
+            errors.add(rtab.field(rid), f"not in the topology{hint}")
+    ids = list(topology.robots) if top.has("robots") or default_path else []
+    if top.has("robots") and not default_path:
+        missing = [rid for rid in ids if rid not in rtab.data]
+        if missing:
+            errors.add("robots", f"no entry for topology robot{'s' if len(missing) > 1 else ''} "
+                       f"{_names(missing)} (or give robot_defaults.path)")
+        ids = [rid for rid in ids if rid in rtab.data]
+    return ids
+
+
+def _robots(top: Table, topology: Topology | None, speed: SpeedProfile | None) -> list[RobotSpec]:
+    """Each robot's entry, merged over robot_defaults."""
+    errors = top.errors
     defaults_raw = top.raw("robot_defaults", {})
     if not isinstance(defaults_raw, dict):
         errors.add("robot_defaults", f"expected a table, got {describe(defaults_raw)}")
@@ -117,44 +160,20 @@ def parse_scenario(data: Any, name: str, base_dir: FsPath, errors: Errors, *, de
                    "or a robot_defaults.path for all)")
     rtab = top.table("robots", required=False)
     robots: list[RobotSpec] = []
-    if rtab.ok:
-        rtab.used.update(rtab.data)
-        if topology is not None:
-            for rid in rtab.data:
-                if rid not in topology.index:
-                    hint = ""
-                    if not errors.full and len(topology.robots) <= MAX_HINT_ROBOTS:
-                        close = difflib.get_close_matches(rid, topology.robots, n=1, cutoff=0.6)
-                        hint = f" (did you mean {close[0]!r}?)" if close else ""
-                    errors.add(rtab.field(rid), f"not in the topology{hint}")
-            ids = list(topology.robots) if top.has("robots") or default_path else []
-            if top.has("robots") and not default_path:
-                missing = [rid for rid in ids if rid not in rtab.data]
-                if missing:
-                    errors.add("robots", f"no entry for topology robot{'s' if len(missing) > 1 else ''} "
-                               f"{_names(missing)} (or give robot_defaults.path)")
-                ids = [rid for rid in ids if rid in rtab.data]
-        else:  # the topology is unusable: still check the entries given
-            ids = list(rtab.data)
-        speed = (vmin, vmax, va, vb) if speed_ok else None
-        for rid in ids:
-            own = rtab.data.get(rid, {})
-            if not isinstance(own, dict):
-                errors.add(rtab.field(rid), f"expected a table, got {describe(own)}")
-                continue
-            merged_origins = {k: v for k, v in origins.items() if k not in own}
-            spec = _robot(Table(_merge(defaults_raw, own), rtab.field(rid), errors, merged_origins), rid, speed)
-            if spec is not None:
-                robots.append(spec)
-    # the fault plan, read once here and checked against the robots it names
-    faults_raw = top.raw("faults", {})
-    plan = parse_faults(Table(faults_raw, "faults", errors), topology.robots) if topology is not None else None
-    top.finish()
-    if errors.count > n0 or topology is None:
-        return None
-    return Scenario(sc_name, fleet, seed, duration, dt, rate, allow_disc, topology,
-                    SpeedProfile(vmin, vmax, va, vb), gains, tuple(robots), source=name,
-                    faults=plan if faults_raw else None)
+    if not rtab.ok:
+        return robots
+    rtab.used.update(rtab.data)
+    limits = (speed.vmin_mps, speed.vmax_mps, speed.va_hat, speed.vb_hat) if speed is not None else None
+    for rid in _robot_ids(top, rtab, topology, default_path):
+        own = rtab.data.get(rid, {})
+        if not isinstance(own, dict):
+            errors.add(rtab.field(rid), f"expected a table, got {describe(own)}")
+            continue
+        merged_origins = {k: v for k, v in origins.items() if k not in own}
+        spec = _robot(Table(_merge(defaults_raw, own), rtab.field(rid), errors, merged_origins), rid, limits)
+        if spec is not None:
+            robots.append(spec)
+    return robots
 
 
 def _robot(t: Table, rid: str, speed: tuple[float, float, float, float] | None) -> RobotSpec | None:
