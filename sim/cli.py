@@ -190,14 +190,13 @@ def cmd_export(args: argparse.Namespace) -> int:
     return 0
 
 
-def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="pathsync", description=__doc__)
-    sub = p.add_subparsers(dest="command", required=True)
-
+def _add_check(sub) -> None:
     c = sub.add_parser("check", help="validate a scenario or topology file")
     c.add_argument("file")
     c.set_defaults(func=cmd_check)
 
+
+def _add_sim(sub) -> None:
     s = sub.add_parser("sim", help="run the deterministic in-process fleet simulator")
     s.add_argument("scenario")
     s.add_argument("--out", required=True, help="run directory to write")
@@ -205,6 +204,8 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--seed", type=int, help="root seed (default: the scenario's)")
     s.set_defaults(func=cmd_sim)
 
+
+def _add_agent(sub) -> None:
     a = sub.add_parser("agent", help="run one robot process")
     a.add_argument("scenario")
     a.add_argument("--robot", required=True, help="robot id")
@@ -230,11 +231,15 @@ def build_parser() -> argparse.ArgumentParser:
                    "answers (a container started before its router)")
     a.set_defaults(func=cmd_agent)
 
+
+def _add_router(sub) -> None:
     ro = sub.add_parser("router", help="run a Zenoh router (mode router)")
     ro.add_argument("--listen", action="append", metavar="ENDPOINT", help=f"default {DEFAULT_ROUTER}")
     ro.add_argument("--exit-on", metavar="KEY", help="exit when something is put on this key")
     ro.set_defaults(func=cmd_router)
 
+
+def _add_record(sub) -> None:
     rc = sub.add_parser("record", help="record a fleet to MCAP (started by `up`)")
     rc.add_argument("--fleet", required=True)
     rc.add_argument("--connect", action="append", metavar="ENDPOINT")
@@ -244,6 +249,8 @@ def build_parser() -> argparse.ArgumentParser:
     rc.add_argument("--connect-retry", action="store_true", help="wait, retrying, until a --connect endpoint answers")
     rc.set_defaults(func=cmd_record)
 
+
+def _add_up(sub) -> None:
     u = sub.add_parser("up", help="run the fleet: router, recorder and one process per robot")
     u.add_argument("scenario")
     u.add_argument("--out", required=True, help="run directory to write")
@@ -268,21 +275,42 @@ def build_parser() -> argparse.ArgumentParser:
                         "(client mode only)")
     u.set_defaults(func=cmd_up)
 
+
+def _add_export(sub) -> None:
     e = sub.add_parser("export", help="derive timeseries.csv from a recording.mcap")
     e.add_argument("recording")
     e.add_argument("--csv", required=True, metavar="OUT")
     e.set_defaults(func=cmd_export)
 
+
+def _add_report(sub) -> None:
     r = sub.add_parser("report", help="draw the figures of a run directory")
     r.add_argument("run_dir")
     r.set_defaults(func=cmd_report)
 
+
+def _add_netsim(sub) -> None:
     n = sub.add_parser("netsim", help="run the fleet of robot nodes through a simulated faulty network")
     n.add_argument("scenario")
     n.add_argument("--out", required=True, help="run directory to write")
     n.add_argument("--duration", type=float, help="simulated seconds (default: the scenario's)")
     n.add_argument("--seed", type=int, help="root seed (default: the scenario's)")
     n.set_defaults(func=cmd_netsim)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """Every subcommand, registered here and nowhere else."""
+    p = argparse.ArgumentParser(prog="pathsync", description=__doc__)
+    sub = p.add_subparsers(dest="command", required=True)
+    _add_check(sub)
+    _add_sim(sub)
+    _add_agent(sub)
+    _add_router(sub)
+    _add_record(sub)
+    _add_up(sub)
+    _add_export(sub)
+    _add_report(sub)
+    _add_netsim(sub)
 
     # the subsystems that own their subcommands: each registered here, none by another
     from sim.docker import compose, conductor, hostfaults
