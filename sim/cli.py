@@ -196,12 +196,17 @@ def _add_check(sub) -> None:
     c.set_defaults(func=cmd_check)
 
 
+def _simulator_args(p: argparse.ArgumentParser) -> argparse.ArgumentParser:
+    """What every simulator run takes: SCENARIO --out DIR [--duration T] [--seed N]."""
+    p.add_argument("scenario")
+    p.add_argument("--out", required=True, help="run directory to write")
+    p.add_argument("--duration", type=float, help="simulated seconds (default: the scenario's)")
+    p.add_argument("--seed", type=int, help="root seed (default: the scenario's)")
+    return p
+
+
 def _add_sim(sub) -> None:
-    s = sub.add_parser("sim", help="run the deterministic in-process fleet simulator")
-    s.add_argument("scenario")
-    s.add_argument("--out", required=True, help="run directory to write")
-    s.add_argument("--duration", type=float, help="simulated seconds (default: the scenario's)")
-    s.add_argument("--seed", type=int, help="root seed (default: the scenario's)")
+    s = _simulator_args(sub.add_parser("sim", help="run the deterministic in-process fleet simulator"))
     s.set_defaults(func=cmd_sim)
 
 
@@ -290,11 +295,8 @@ def _add_report(sub) -> None:
 
 
 def _add_netsim(sub) -> None:
-    n = sub.add_parser("netsim", help="run the fleet of robot nodes through a simulated faulty network")
-    n.add_argument("scenario")
-    n.add_argument("--out", required=True, help="run directory to write")
-    n.add_argument("--duration", type=float, help="simulated seconds (default: the scenario's)")
-    n.add_argument("--seed", type=int, help="root seed (default: the scenario's)")
+    n = _simulator_args(sub.add_parser("netsim", help="run the fleet of robot nodes through a simulated faulty "
+                                                      "network"))
     n.set_defaults(func=cmd_netsim)
 
 
