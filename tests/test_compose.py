@@ -276,9 +276,11 @@ def test_a_client_with_connect_retry_waits_for_a_late_router_and_the_router_exit
     rec.terminate()
     assert rec.wait(10) == 0
     assert router.poll() is None
-    put = ("import zenoh, sys; from agent.zconfig import zenoh_config\n"
-           f"with zenoh.open(zenoh_config('client', connect=['{ep}'])) as s: s.put('pathsync/f/done', b'done'); "
-           "import time; time.sleep(0.3)\n")
+    # said thrice, as the recorder of a compose fleet says it: a put right after a session opens can go
+    # before the router's subscription has reached the session (seen under load)
+    put = ("import zenoh, sys, time; from agent.zconfig import zenoh_config\n"
+           f"with zenoh.open(zenoh_config('client', connect=['{ep}'])) as s:\n"
+           "    for _ in range(3): s.put('pathsync/f/done', b'done'); time.sleep(0.3)\n")
     subprocess.run([sys.executable, "-c", put], cwd=REPO, check=True, timeout=30)
     assert router.wait(10) == 0
     assert "router: pathsync/f/done said the run is over" in router_log.read_text()
