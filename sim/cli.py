@@ -138,7 +138,8 @@ def cmd_agent(args: argparse.Namespace) -> int:
 def cmd_router(args: argparse.Namespace) -> int:
     from sim.fleet.router import run_router
 
-    return run_router(tuple(args.listen or (DEFAULT_ROUTER,)), exit_on=args.exit_on)
+    return run_router(tuple(args.listen or (DEFAULT_ROUTER,)), exit_on=args.exit_on,
+                      connect=tuple(args.connect or ()), lease_ms=args.lease_ms)
 
 
 def cmd_record(args: argparse.Namespace) -> int:
@@ -146,6 +147,25 @@ def cmd_record(args: argparse.Namespace) -> int:
 
     return run_recorder(args.fleet, list(args.connect or ()), args.out, mode=args.mode, listen=list(args.listen or ()),
                         connect_retry=args.connect_retry)
+
+
+def _hosts_options(args: argparse.Namespace) -> dict[str, object]:
+    """--hosts K --netns [--transport]: checked here, one line and exit 2 when it cannot run."""
+    if not args.netns:
+        if args.hosts or args.transport != "tcp":
+            raise InputError([Problem("pathsync up", "--hosts", "--hosts and --transport need --netns "
+                                      "(the hosts are network namespaces)")])
+        return {}
+    from sim.fleet.netns import NetnsError, check_prerequisites
+
+    if args.mode == "peer" or args.secure:
+        raise InputError([Problem("pathsync up", "--netns", "runs a router per host: not with --mode peer "
+                                  "or --secure")])
+    try:
+        check_prerequisites()
+    except NetnsError as exc:
+        raise InputError([Problem("pathsync up", "--netns", str(exc))]) from None
+    return {"hosts": args.hosts or 1, "netns": True, "transport": args.transport}
 
 
 def cmd_up(args: argparse.Namespace) -> int:
@@ -163,7 +183,9 @@ def cmd_up(args: argparse.Namespace) -> int:
         raise InputError([Problem("pathsync up", "", PEER_MODE_MESSAGE)])
     opts = FleetOptions(time_scale=args.time_scale, duration_s=args.duration, mode=args.mode, port=args.port,
                         late_s=late, compare_sim=not args.no_compare, publish_rate_hz=args.publish_rate,
-                        compensate_delay=args.compensate_delay, stagger=args.stagger, secure=args.secure)
+                        compensate_delay=args.compensate_delay, stagger=args.stagger, secure=args.secure,
+                        **_hosts_options(args))
+    from sim.fleet.netns import NetnsError
     from sim.fleet.secure import SecureError
 
     try:
@@ -174,6 +196,9 @@ def cmd_up(args: argparse.Namespace) -> int:
     except SecureError as exc:  # before any process started
         print(f"pathsync up: {exc}", file=sys.stderr)
         return 1
+    except NetnsError as exc:  # the hosts' namespaces could not be made (nothing of them is left)
+        print(f"pathsync up: --netns: {exc}", file=sys.stderr)
+        return 2
     print(summary_line(d, metrics))
     return 0 if complete else 130
 
@@ -241,6 +266,10 @@ def _add_router(sub) -> None:
     ro = sub.add_parser("router", help="run a Zenoh router (mode router)")
     ro.add_argument("--listen", action="append", metavar="ENDPOINT", help=f"default {DEFAULT_ROUTER}")
     ro.add_argument("--exit-on", metavar="KEY", help="exit when something is put on this key")
+    ro.add_argument("--connect", action="append", metavar="ENDPOINT",
+                    help="another router to link to (a mesh of routers, one per host), retried until it answers")
+    ro.add_argument("--lease-ms", type=int, metavar="MS", help="a silent link is lost after this long "
+                    "(default: Zenoh's)")
     ro.set_defaults(func=cmd_router)
 
 
@@ -278,6 +307,12 @@ def _add_up(sub) -> None:
     u.add_argument("--secure", action="store_true",
                    help="per-process Zenoh credentials, default-deny access control at the router, TLS links "
                         "(client mode only)")
+    u.add_argument("--hosts", type=int, metavar="K", help="with --netns: place the robots round-robin on K "
+                   "hosts, each a network namespace with its own router")
+    u.add_argument("--netns", action="store_true", help="emulate the hosts as Linux network namespaces "
+                   "(needs root and nft; the test subnet 10.77.0.0/24 exists only inside them)")
+    u.add_argument("--transport", choices=("tcp", "udp"), default="tcp",
+                   help="with --netns: the links to and between the routers (udp: best effort)")
     u.set_defaults(func=cmd_up)
 
 

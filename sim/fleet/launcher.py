@@ -31,7 +31,9 @@ from typing import Any, Coroutine
 
 from agent.zconfig import zenoh_config
 from sim.engine.nodefaults import apply, planned_changes
+from sim.fleet.hosts import HostsPlan, cross_host_links, round_robin, start_hosts
 from sim.fleet.monitor import FleetMonitor
+from sim.fleet.netns import HostNet
 from sim.fleet.outcome import write_fleet_outputs
 from sim.fleet.secure import MONITOR, SecretsDir, refuse_peer_mode, user_of
 from sim.fleet.signals import SignalFaults
@@ -66,6 +68,9 @@ class FleetOptions:
     compensate_delay: bool = False
     stagger: bool = False  # robot i of N ticks at n dt + (i / N) dt / 2: not all at once
     secure: bool = False  # per-process credentials, the router's access control and TLS (sim.fleet.secure)
+    hosts: int = 0  # > 0 with netns: that many emulated hosts, one router each (sim.fleet.hosts)
+    netns: bool = False
+    transport: str = "tcp"  # across hosts: the agents' and the router mesh's links (tcp | udp)
 
 
 @dataclass
@@ -74,6 +79,8 @@ class Infrastructure:
 
     connect: list[str]
     peer_ports: dict[str, int]
+    connect_of: dict[str, list[str]] = field(default_factory=dict)  # across hosts: the robot's own router
+    prefix_of: dict[str, list[str]] = field(default_factory=dict)  # across hosts: runs it in its namespace
 
 
 class AgentCommand:
@@ -109,9 +116,9 @@ class AgentCommand:
             for j in sc.topology.neighbours(robot):
                 if sc.topology.index[j] < sc.topology.index[robot]:
                     args += ["--connect", f"tcp/127.0.0.1:{ports[j]}"]
-        for ep in self.infra.connect:
+        for ep in self.infra.connect_of.get(robot, self.infra.connect):
             args += ["--connect", ep]
-        return cli_command(*args)
+        return self.infra.prefix_of.get(robot, []) + cli_command(*args)
 
 
 class Launcher:
@@ -129,8 +136,13 @@ class Launcher:
         self.router_ep = ""
         self._launched = 0.0  # time.monotonic() at the start: startup_s is from then to the epoch
         self._phase: asyncio.Task[Any] | None = None  # what Ctrl-C / SIGTERM cancels
+        self.hosts: HostsPlan | None = None
 
     async def run(self) -> dict[str, Any]:
+        if self.opts.netns:
+            with HostNet(self.out.name, self.opts.hosts) as net:  # removed at the end, whatever happens
+                self.hosts = HostsPlan(net, round_robin(self.sc.robot_ids, self.opts.hosts), self.opts.transport)
+                return await self._run()
         if not self.opts.secure:
             return await self._run()
         with SecretsDir(self.sc) as self.secrets:  # removed at the end, whatever happens
@@ -157,8 +169,9 @@ class Launcher:
         return {"epoch_unix": self.epoch, "router_endpoint": None if self.opts.mode == "peer" else self.router_ep,
                 "mode": self.opts.mode, "time_scale": self.opts.time_scale, "wall_time_s": time.time() - started,
                 "startup_s": self.started_s,
-                "processes": [{"role": c.role, "name": c.name, "pid": c.pid, "returncode": c.proc.returncode}
-                              for c in sup.children],
+                "processes": [{"role": c.role, "name": c.name, "pid": c.pid, "returncode": c.proc.returncode,
+                               **(self.hosts.where(c.role, c.name) if self.hosts else {})} for c in sup.children],
+                "hosts": self.hosts.summary() if self.hosts else None,
                 "interrupted": self.interrupted or None,
                 "secure": plan.summary() if plan else None,
                 "faults": {"seed": sc.seed, "table": sc.faults.raw, "node_faults": [list(e) for e in self.fault_events]}
@@ -208,6 +221,12 @@ class Launcher:
         """The router (client mode) and the recorder, each ready; the monitor's session configuration."""
         sc, logs = self.sc, self.logs
         plan = self.secrets.plan if self.secrets is not None else None
+        if self.hosts is not None:
+            await start_hosts(sup, self.hosts, logs, sc.fleet, self.out / "recording.mcap", READY_TIMEOUT_S)
+            self.router_ep = self.hosts.monitor_endpoint()
+            infra = Infrastructure([], {}, {r: self.hosts.agent_connect(r) for r in sc.robot_ids},
+                                   {r: self.hosts.prefix(self.hosts.placement[r]) for r in sc.robot_ids})
+            return infra, zenoh_config("client", connect=[self.router_ep])
         if self.opts.mode == "peer":
             # no router: robots link only to their neighbours, plus the recorder and this monitor
             rec_ep, mon_ep = (f"tcp/127.0.0.1:{free_port()}" for _ in range(2))
@@ -332,6 +351,10 @@ def run_fleet(sc: Scenario, out: str | os.PathLike[str], opts: FleetOptions) -> 
     launcher = Launcher(sc_run, d, opts)
     launch = asyncio.run(launcher.run())
     rec, metrics = write_fleet_outputs(sc_run, d, launcher.fault_events, kind="fleet", compare_sim=opts.compare_sim)
+    if launcher.hosts is not None:
+        metrics["s_across_hosts"] = cross_host_links(metrics.get("robots", {}), launcher.hosts.placement,
+                                                     {r: sc_run.topology.neighbours(r) for r in sc_run.robot_ids})
+        rundir.write_json(d / "metrics.json", metrics)
     rundir.write_json(d / "meta.json", rundir.meta(sc_run, kind="fleet", started_unix=t0, **launch,
                                                    recording={"messages": rec.messages, "truncated": rec.truncated}))
     rundir.finish(d)

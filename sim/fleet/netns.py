@@ -51,10 +51,10 @@ def run(*args: str, netns: str | None = None, check: bool = True, stdin: str | N
 def check_prerequisites() -> None:
     """NetnsError, one line, unless this process may make namespaces and nft is installed."""
     if os.geteuid() != 0:
-        raise NetnsError("--netns needs root (network namespaces, veths and nftables rules)")
+        raise NetnsError("needs root (network namespaces, veths and nftables rules)")
     for tool, package in (("ip", "iproute2"), ("nft", "nftables")):
         if shutil.which(tool) is None:
-            raise NetnsError(f"--netns needs `{tool}`: install the Debian package {package}")
+            raise NetnsError(f"needs `{tool}`: install the Debian package {package}")
 
 
 def _launcher_alive(pid: int) -> bool:

@@ -113,19 +113,19 @@ class Supervisor:
         await asyncio.gather(*self._watchers)
 
 
-async def wait_for_port(port: int, timeout_s: float) -> None:
-    """Until something listens on 127.0.0.1:port."""
+async def wait_for_port(port: int, timeout_s: float, host: str = "127.0.0.1") -> None:
+    """Until something listens on host:port."""
     try:
         async with asyncio.timeout(timeout_s):
             while True:
                 try:
-                    _, w = await asyncio.open_connection("127.0.0.1", port)
+                    _, w = await asyncio.open_connection(host, port)
                     w.close()
                     return
                 except OSError:
                     await asyncio.sleep(POLL_S)
     except TimeoutError:
-        raise FleetError(f"the router did not listen on port {port} within {timeout_s:g} s") from None
+        raise FleetError(f"the router did not listen on {host}:{port} within {timeout_s:g} s") from None
 
 
 async def wait_for_log_line(log: Path, text: str, child: Child, timeout_s: float) -> None:
