@@ -185,6 +185,10 @@ def cmd_up(args: argparse.Namespace) -> int:
                         late_s=late, compare_sim=not args.no_compare, publish_rate_hz=args.publish_rate,
                         compensate_delay=args.compensate_delay, stagger=args.stagger, secure=args.secure,
                         **_hosts_options(args))
+    if opts.netns:  # the kernel faults between hosts, checked before anything starts
+        from sim.fleet.kernelfaults import parse_net_faults
+
+        parse_net_faults(sc.faults.raw if sc.faults else None, args.scenario, opts.hosts)
     from sim.fleet.netns import NetnsError
     from sim.fleet.secure import SecureError
 

@@ -31,6 +31,7 @@ from typing import Any, Coroutine
 
 from agent.zconfig import zenoh_config
 from sim.engine.nodefaults import apply, planned_changes
+from sim.fleet import kernelfaults
 from sim.fleet.hosts import HostsPlan, cross_host_links, round_robin, start_hosts
 from sim.fleet.monitor import FleetMonitor
 from sim.fleet.netns import HostNet
@@ -137,11 +138,14 @@ class Launcher:
         self._launched = 0.0  # time.monotonic() at the start: startup_s is from then to the epoch
         self._phase: asyncio.Task[Any] | None = None  # what Ctrl-C / SIGTERM cancels
         self.hosts: HostsPlan | None = None
+        self.net_faults: tuple[kernelfaults.NetFault, ...] = ()
 
     async def run(self) -> dict[str, Any]:
         if self.opts.netns:
             with HostNet(self.out.name, self.opts.hosts) as net:  # removed at the end, whatever happens
                 self.hosts = HostsPlan(net, round_robin(self.sc.robot_ids, self.opts.hosts), self.opts.transport)
+                self.net_faults = kernelfaults.parse_net_faults(self.sc.faults.raw if self.sc.faults else None,
+                                                                str(self.out / "scenario.toml"), self.opts.hosts)
                 return await self._run()
         if not self.opts.secure:
             return await self._run()
@@ -277,6 +281,9 @@ class Launcher:
             for ch in changes:
                 if ch.kind == "restart":
                     tasks.append(tg.create_task(faults.prepare_ahead(ch, self.epoch + ch.t / k)))
+            if self.hosts is not None and self.net_faults:
+                tasks.append(tg.create_task(kernelfaults.play(self.hosts.net, self.net_faults, self.epoch, k,
+                                                              lambda *e: self._kernel_event(monitor, *e))))
             scheduled = [tg.create_task(self._start_late(sup, faults, command, late)),
                          tg.create_task(self._play_faults(monitor, faults, changes))]
             end = self.epoch + (self.duration_s + max(self.opts.late_s.values(), default=0.0)) / k
@@ -289,6 +296,12 @@ class Launcher:
             finally:
                 for t in tasks + scheduled:
                     t.cancel()
+
+    def _kernel_event(self, monitor: FleetMonitor, kind: str, hosts: str, detail: str) -> None:
+        t = monitor.sim_time(self.opts.time_scale)
+        detail = f"by=kernel; {detail}"  # events.csv has no by column: the kernel's events say it here
+        self.fault_events.append((t, kind, hosts, detail))
+        monitor.put_event(t, kind, hosts, detail, by="kernel")
 
     async def _until_ended(self, sup: Supervisor, scheduled: list[asyncio.Task[None]]) -> None:
         """Until every agent process has ended and nothing more is scheduled to start."""

@@ -306,6 +306,7 @@ def parse_faults(table: Table, robots: Sequence[str]) -> FaultSchedule | None:
     cuts = _all(table, "cut", robots, _cut) + _all(table, "partition", robots, _partition)
     switching, crashes, restarts, pauses = (_all(table, k, robots, f) for k, f in (
         ("switching", _switching), ("crash", _crash), ("restart", _restart), ("pause", _pause)))
+    table.used.add("net")  # [[faults.net]]: kernel faults between hosts, read by sim.fleet.kernelfaults
     table.finish()
     if len(errors.problems) > n0:
         return None
