@@ -126,11 +126,12 @@ def ruleset(host: int, active: list[NetFault]) -> str:
             elif f.kind == "partition" and a == host:
                 out_rules.append(f"ip daddr {host_addr(b)} drop")
                 in_rules.append(f"ip saddr {host_addr(b)} drop")
-    chain = "type filter hook {} priority 0; policy accept;"
-    return (f"table inet {NFT_TABLE} {{}}\ndelete table inet {NFT_TABLE}\n"
-            f"table inet {NFT_TABLE} {{\n"
-            f"  chain out {{ {chain.format('output')} {' ; '.join(out_rules)} }}\n"
-            f"  chain in {{ {chain.format('input')} {' ; '.join(in_rules)} }}\n}}\n")
+    def chain(name: str, hook: str, rules: list[str]) -> str:
+        body = "".join(f"    {r}\n" for r in rules)
+        return f"  chain {name} {{\n    type filter hook {hook} priority 0; policy accept;\n{body}  }}\n"
+
+    return (f"table inet {NFT_TABLE}\ndelete table inet {NFT_TABLE}\n"
+            f"table inet {NFT_TABLE} {{\n{chain('out', 'output', out_rules)}{chain('in', 'input', in_rules)}}}\n")
 
 
 def changes(faults: tuple[NetFault, ...]) -> list[tuple[float, str, NetFault]]:
