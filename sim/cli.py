@@ -6,6 +6,7 @@ import argparse
 import os
 import sys
 import time
+from dataclasses import replace
 from typing import Sequence
 
 from agent.zconfig import DEFAULT_ROUTER
@@ -185,6 +186,12 @@ def cmd_up(args: argparse.Namespace) -> int:
                         late_s=late, compare_sim=not args.no_compare, publish_rate_hz=args.publish_rate,
                         compensate_delay=args.compensate_delay, stagger=args.stagger, secure=args.secure,
                         **_hosts_options(args))
+    if opts.netns and sc.hosts:  # the scenario places its robots itself
+        k = max(sc.hosts.values())
+        if args.hosts and args.hosts != k:
+            raise InputError([Problem(args.scenario, "hosts", f"places the robots on {k} hosts: --hosts "
+                                      f"{args.hosts} disagrees (leave it out)")])
+        opts = replace(opts, hosts=k)
     if opts.netns:  # the kernel faults between hosts, checked before anything starts
         from sim.fleet.kernelfaults import parse_net_faults
 

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import csv
 import os
+import re
 import shutil
 import signal
 import socket
@@ -198,9 +199,7 @@ end_s = 40.0
 
 @needs_root
 def test_kernel_partition_heals(procs, tmp_path):
-    sc = tmp_path / "partition.toml"
-    text = (Path(__file__).resolve().parent.parent / PAPER).read_text()
-    sc.write_text(text + "\n[faults.agent]\ndetect_failures = true\n" + PARTITION)
+    sc = _paper_with(tmp_path, "[faults.agent]\ndetect_failures = true\n" + PARTITION)
     out = tmp_path / "run"
     p = _up(procs, out, "--duration", "80", scenario=str(sc))
     output, _ = p.communicate(timeout=300)
@@ -250,3 +249,44 @@ def test_nothing_left_after_sigkill_and_the_next_start(procs, tmp_path):
     q = _up(procs, tmp_path / "next", "--duration", "5", "--no-compare", k="10")
     q.communicate(timeout=120)
     assert ours() == ([], [], "")
+
+
+# -- the scenario's [hosts] table ------------------------------------------------------------------
+def _paper_with(tmp_path: Path, extra: str) -> Path:
+    """The paper's scenario plus `extra`, in tmp_path (with the topology file it names)."""
+    repo = Path(__file__).resolve().parent.parent
+    if not (tmp_path / "topologies").exists():
+        shutil.copytree(repo / "scenarios" / "topologies", tmp_path / "topologies")
+    f = tmp_path / "sc.toml"
+    f.write_text((repo / PAPER).read_text() + "\n" + extra)
+    return f
+
+
+def test_hosts_table_places_the_robots_and_survives_the_run_directory(tmp_path):
+    from sim.scenario import load_scenario
+    from sim.results import rundir
+
+    sc = load_scenario(_paper_with(tmp_path, '[hosts]\nh1 = ["r1", "r2"]\nh2 = ["r3"]\nh3 = ["r4"]\n'))
+    assert sc.hosts == {"r1": 1, "r2": 1, "r3": 2, "r4": 3}
+    d = tmp_path / "d"
+    d.mkdir()
+    rundir.write_scenario(d, sc)
+    assert load_scenario(d / "scenario.toml").hosts == sc.hosts  # what the run reads back
+
+
+@pytest.mark.parametrize("table, message", [
+    ('h1 = ["r1", "r2", "r3"]', r"hosts: robot 'r4' is on no host"),
+    ('h1 = ["r1", "r2"]\nh3 = ["r3", "r4"]', r"hosts: hosts must be h1 \.\. h2 without gaps, got h1, h3"),
+    ('h1 = ["r1", "r2", "r9"]\nh2 = ["r3", "r4"]', r"hosts\.h1: no robot 'r9' in this scenario"),
+    ('h1 = ["r1", "r2"]\nh2 = ["r2", "r3", "r4"]', r"hosts\.h2: robot 'r2' is already on h1"),
+    ('host1 = ["r1", "r2", "r3", "r4"]', r"hosts\.host1: a host is named h1, h2, \.\.\."),
+    ('h1 = "r1"', r"hosts\.h1: expected a list of robot ids"),
+])
+def test_bad_hosts_table_is_one_line_exit_2(tmp_path, capsys, table, message):
+    from sim import cli
+
+    f = _paper_with(tmp_path, "[hosts]\n" + table + "\n")
+    assert cli.main(["check", str(f)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1, err
+    assert re.search(rf"^{re.escape(str(f))}: {message}", err[0]), err

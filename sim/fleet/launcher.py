@@ -143,7 +143,8 @@ class Launcher:
     async def run(self) -> dict[str, Any]:
         if self.opts.netns:
             with HostNet(self.out.name, self.opts.hosts) as net:  # removed at the end, whatever happens
-                self.hosts = HostsPlan(net, round_robin(self.sc.robot_ids, self.opts.hosts), self.opts.transport)
+                placement = self.sc.hosts or round_robin(self.sc.robot_ids, self.opts.hosts)
+                self.hosts = HostsPlan(net, placement, self.opts.transport)
                 self.net_faults = kernelfaults.parse_net_faults(self.sc.faults.raw if self.sc.faults else None,
                                                                 str(self.out / "scenario.toml"), self.opts.hosts)
                 return await self._run()

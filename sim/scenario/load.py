@@ -15,6 +15,7 @@ from typing import Any
 
 from agent.pathfollowing import Gains
 from sim.scenario.faults import parse_faults
+from sim.scenario.hosts import parse_hosts
 from sim.scenario.model import Initial, RobotSpec, Scenario, SpeedProfile, check_run
 from sim.scenario.paths import parse_path
 from topology.fields import Errors, InputError, Table, describe, key_text, read_toml, short_repr
@@ -80,11 +81,13 @@ def parse_scenario(data: Any, name: str, base_dir: FsPath, errors: Errors, *, de
     # the fault plan, read once here and checked against the robots it names
     faults_raw = top.raw("faults", {})
     plan = parse_faults(Table(faults_raw, "faults", errors), topology.robots) if topology is not None else None
+    htab = top.table("hosts", required=False)
+    hosts = parse_hosts(htab, topology.robots) if top.has("hosts") and topology is not None else None
     top.finish()
     if errors.count > n0 or topology is None or speed is None:
         return None
     return Scenario(sc_name, fleet, seed, duration, dt, rate, allow_disc, topology, speed, gains, tuple(robots),
-                    source=name, faults=plan if faults_raw else None)
+                    source=name, faults=plan if faults_raw else None, hosts=hosts)
 
 
 def _topology(top: Table, base_dir: FsPath, allow_disc: bool) -> Topology | None:

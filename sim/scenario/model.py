@@ -63,6 +63,7 @@ class Scenario:
     robots: tuple[RobotSpec, ...]
     source: str = field(default="", compare=False)
     faults: FaultSchedule | None = None  # the fault plan of the [faults] table (sim.scenario.faults); None: none
+    hosts: dict[str, int] | None = field(default=None, compare=False)  # [hosts]: robot -> host (sim.scenario.hosts)
 
     @property
     def record_every(self) -> int:
@@ -134,6 +135,8 @@ class Scenario:
                       "k3": self.gains.k3, "k4": self.gains.k4},
             "robots": {r.id: _robot_dict(r) for r in self.robots},
             **({"faults": self.faults.raw} if self.faults is not None and isinstance(self.faults.raw, dict) else {}),
+            **({"hosts": {f"h{i}": [r for r, h in self.hosts.items() if h == i]
+                          for i in sorted(set(self.hosts.values()))}} if self.hosts else {}),
         }
 
 
