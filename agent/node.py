@@ -78,6 +78,7 @@ class Counters:
     published: int = 0
     drops: Counter = field(default_factory=Counter)
     rx: Counter = field(default_factory=Counter)
+    age: Counter = field(default_factory=Counter)  # age in ticks of each neighbour's s at its use in (13)
 
 
 class RobotNode:
@@ -192,6 +193,8 @@ class RobotNode:
         With delay compensation, each gamma_j is predicted forward from its sender's timestamp
         to t at the nominal rate va_hat (the rate of every gamma on the synchronised manifold)."""
         held = [nb for nb in self.neighbours.values() if nb.last is not None and self._in_row(nb, t)]
+        for nb in held:
+            self.count.age[round((t - nb.last.t) / self.cfg.dt_s)] += 1  # type: ignore[union-attr]
         total = math.fsum(nb.gamma() for nb in held)
         if self.opts.compensate_delay:
             va = self.cfg.speed.va_hat
@@ -236,5 +239,6 @@ class RobotNode:
             "degree": self.degree, "ticks": self.count.ticks, "deadline_misses": self.count.deadline_misses,
             "vd_out_of_range": self.count.vd_out_of_range, "published": self.count.published,
             "rx": dict(self.count.rx), "drops": dict(self.count.drops),
+            "age_ticks": {str(k): v for k, v in self.count.age.items()},
         })
         return msgpack.packb(sample)

@@ -290,3 +290,12 @@ def test_bad_hosts_table_is_one_line_exit_2(tmp_path, capsys, table, message):
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1, err
     assert re.search(rf"^{re.escape(str(f))}: {message}", err[0]), err
+
+
+def test_age_percentiles_over_every_robot():
+    from sim.fleet.hosts import age_percentiles
+
+    hist = [{"0": 50, "1": 30}, {"1": 19, "5": 1}]
+    assert age_percentiles(hist, 0.01) == {"p50_s": 0.0, "p99_s": 0.01}
+    assert age_percentiles(hist + [{"9": 2}], 0.01)["p99_s"] == pytest.approx(0.09)
+    assert age_percentiles([], 0.01) == {"p50_s": None, "p99_s": None}

@@ -112,3 +112,23 @@ async def start_hosts(sup: Supervisor, plan: HostsPlan, logs: Path, fleet: str, 
         "record", "--fleet", fleet, "--out", str(recording), "--connect", plan.router_endpoint(1, "tcp")),
         logs / "recorder.log")
     await wait_for_log_line(logs / "recorder.log", "recorder ready", recorder, ready_timeout_s)
+
+
+def age_percentiles(histograms: Sequence[Mapping[str, int]], dt_s: float) -> dict[str, float | None]:
+    """p50 and p99 (seconds) of the age of a neighbour's s at its use in (13), over every robot's
+    histogram (ticks -> count, the telemetry's age_ticks)."""
+    total: dict[int, int] = defaultdict(int)
+    for h in histograms:
+        for k, n in (h or {}).items():
+            total[int(k)] += int(n)
+    n = sum(total.values())
+    out: dict[str, float | None] = {}
+    for name, q in (("p50_s", 0.5), ("p99_s", 0.99)):
+        acc, val = 0, None
+        for k in sorted(total):
+            acc += total[k]
+            if acc >= q * n:
+                val = k * dt_s
+                break
+        out[name] = val
+    return out

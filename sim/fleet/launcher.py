@@ -32,7 +32,7 @@ from typing import Any, Coroutine
 from agent.zconfig import zenoh_config
 from sim.engine.nodefaults import apply, planned_changes
 from sim.fleet import kernelfaults
-from sim.fleet.hosts import HostsPlan, cross_host_links, round_robin, start_hosts
+from sim.fleet.hosts import HostsPlan, age_percentiles, cross_host_links, round_robin, start_hosts
 from sim.fleet.monitor import FleetMonitor
 from sim.fleet.netns import HostNet
 from sim.fleet.outcome import write_fleet_outputs
@@ -368,6 +368,8 @@ def run_fleet(sc: Scenario, out: str | os.PathLike[str], opts: FleetOptions) -> 
     if launcher.hosts is not None:
         metrics["s_across_hosts"] = cross_host_links(metrics.get("robots", {}), launcher.hosts.placement,
                                                      {r: sc_run.topology.neighbours(r) for r in sc_run.robot_ids})
+        metrics["s_age_at_use"] = age_percentiles([p.get("age_ticks") or {} for p in metrics.get("robots", {}).values()],
+                                                   sc_run.dt_s)
         rundir.write_json(d / "metrics.json", metrics)
     rundir.write_json(d / "meta.json", rundir.meta(sc_run, kind="fleet", started_unix=t0, **launch,
                                                    recording={"messages": rec.messages, "truncated": rec.truncated}))

@@ -70,7 +70,7 @@ def fleet_metrics(sc: Scenario, rec: Recording, ts: Timeseries) -> dict[str, Any
     for r in sc.robot_ids:
         last = rec.last_telemetry(r)
         per_robot[r] = {k: last.get(k) for k in ("ticks", "deadline_misses", "vd_out_of_range", "published",
-                                                  "rx", "drops", "degree")}
+                                                  "rx", "drops", "degree", "age_ticks")}
     vd_count = sum(int(p["vd_out_of_range"] or 0) for p in per_robot.values())
     if ts.t.size == 0:
         return {"kind": "fleet", "robots": per_robot, "error": "no telemetry was recorded"}
