@@ -35,8 +35,11 @@ NOMINAL = {"r1": 1.0, "r2": 2.0, "r3": 3.0, "r4": 4.0}
 
 
 def _ensure_nft() -> bool:
-    if shutil.which("nft") is None and os.geteuid() == 0 and os.environ.get("CI"):
-        subprocess.run(["apt-get", "install", "-y", "nftables"], capture_output=True)
+    """nft, installed from Debian if missing and root (as docker/e2e.sh installs its engine)."""
+    if shutil.which("nft") is None and os.geteuid() == 0 and shutil.which("apt-get"):
+        if subprocess.run(["apt-get", "install", "-y", "nftables"], capture_output=True).returncode != 0:
+            subprocess.run(["apt-get", "update"], capture_output=True)
+            subprocess.run(["apt-get", "install", "-y", "nftables"], capture_output=True)
     return shutil.which("nft") is not None
 
 
@@ -147,7 +150,7 @@ def test_hosts_reach_each_other_only_and_partition_heals():
 def test_stale_set_of_a_killed_launcher_is_removed_at_the_next_start():
     code = ("import time,sys;from sim.fleet.netns import HostNet\n"
             "n=HostNet('stale',2).__enter__();print('up',flush=True);time.sleep(60)")
-    p = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, env=dict(os.environ, CI="1"))
+    p = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE)
     assert p.stdout.readline().strip() == b"up"
     assert len(ours()[0]) == 3 and len(ours()[1]) == 1
     p.kill()
