@@ -191,37 +191,39 @@ def test_paper_fleet_converges_across_two_hosts(procs, tmp_path):
     assert ours() == ([], [], "")
 
 
-PARTITION = """
-[[faults.net]]
-kind = "partition"
-groups = [[1], [2]]
-start_s = 20.0
-end_s = 40.0
-"""
+def _sim_t(ns: int, meta: dict) -> float:
+    return (ns / 1e9 - meta["epoch_unix"]) * meta["time_scale"]
 
 
 @needs_root
 def test_kernel_partition_heals(procs, tmp_path):
-    sc = _paper_with(tmp_path, "[faults.agent]\ndetect_failures = true\n" + PARTITION)
+    """scenarios/hosts/kernel-partition.toml: r1, r2 on h1, r3, r4 on h2, partitioned in [20, 40) s."""
     out = tmp_path / "run"
-    p = _up(procs, out, "--duration", "80", scenario=str(sc))
+    p = _up(procs, out, "--duration", "80", scenario="scenarios/hosts/kernel-partition.toml")
     output, _ = p.communicate(timeout=300)
     assert p.returncode == 0, output.decode(errors="replace")
+    meta = read_json(out / "meta.json")
     events = list(csv.DictReader(open(out / "events.csv")))
     kernel = [e for e in events if e["detail"].startswith("by=kernel")]
     assert [e["kind"] for e in kernel] == ["net_partition", "net_partition_end"]
     assert 19.0 < float(kernel[0]["t"]) < 21.5 and 39.0 < float(kernel[1]["t"]) < 41.5
-    rec = read_recording(out / "recording.mcap")
+    rec = read_recording(out / "recording.mcap")  # the recorder is on h1: it sees h2 again after the heal
     ts = rec.timeseries(("r1", "r2", "r3", "r4"))
     g = ts["gamma"]
-    mid = int(np.argmin(np.abs(ts.t - 38.0)))
-    # each side syncs internally: r1, r3 on host 1; r2, r4 on host 2 (each pair neighbours in the ring)
-    assert abs(g[mid, 0] - g[mid, 2]) < 5e-2 and abs(g[mid, 1] - g[mid, 3]) < 5e-2
-    # liveliness across the mesh took the lost neighbours out: their degree fell during the window
-    deg = {r: [m.get("degree") for m in rec.telemetry[r] if 25.0 < m.get("t", 0) < 38.0] for r in ("r1", "r2")}
-    assert all(d and min(d) == 0 for d in deg.values()), deg
-    end = int(np.argmin(np.abs(ts.t - 80.0)))
-    assert spread(ts)[end] < 1e-2  # re-admitted after the heal, the fleet resynchronised
+    at = lambda t: int(np.argmin(np.abs(ts.t - t)))  # noqa: E731
+    # each side syncs internally: r1-r2 on h1 during the partition, r3-r4 on h2 as first seen after it
+    assert abs(g[at(39.0), 0] - g[at(39.0), 1]) < 0.3 * abs(g[at(20.0), 0] - g[at(20.0), 1])
+    back = next(k for k in range(at(40.0), len(ts.t)) if np.isfinite(g[k, 2]) and np.isfinite(g[k, 3]))
+    assert abs(g[back, 2] - g[back, 3]) < 0.3 * abs(g[at(20.0), 2] - g[at(20.0), 3])
+    # liveliness across the router mesh: h2's robots went out (seen from h1) during it, came back after it
+    seen = {r: [(_sim_t(ns, meta), a) for ns, rob, a in rec.alive if rob == r] for r in ("r3", "r4")}
+    for r, changes in seen.items():
+        assert any(20.0 < t < 40.0 and not a for t, a in changes), (r, changes)
+        assert any(40.0 < t < 70.0 and a for t, a in changes), (r, changes)
+    readmitted = {(e["robot"], e["detail"]) for e in events if e["kind"] == "neighbour_readmitted"
+                  and float(e["t"]) > 40.0}
+    assert {("r1", "r4"), ("r2", "r3"), ("r3", "r2"), ("r4", "r1")} <= readmitted
+    assert spread(ts)[at(80.0)] < 1e-2  # the fleet resynchronised
     assert ours() == ([], [], "")
 
 
