@@ -140,7 +140,7 @@ def cmd_router(args: argparse.Namespace) -> int:
     from sim.fleet.router import run_router
 
     return run_router(tuple(args.listen or (DEFAULT_ROUTER,)), exit_on=args.exit_on,
-                      connect=tuple(args.connect or ()), lease_ms=args.lease_ms)
+                      connect=tuple(args.connect or ()), lease_ms=args.lease_ms, max_links=args.max_links)
 
 
 def cmd_record(args: argparse.Namespace) -> int:
@@ -281,6 +281,8 @@ def _add_router(sub) -> None:
                     help="another router to link to (a mesh of routers, one per host), retried until it answers")
     ro.add_argument("--lease-ms", type=int, metavar="MS", help="a silent link is lost after this long "
                     "(default: Zenoh's)")
+    ro.add_argument("--max-links", type=int, metavar="N", help="links per Zenoh transport (2: tcp and udp "
+                    "to the same router, best-effort traffic on udp)")
     ro.set_defaults(func=cmd_router)
 
 

@@ -18,6 +18,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Mapping, Sequence
 
+from agent.messages import s_key
 from sim.fleet.netns import MONITOR_ADDR, Host, HostNet
 
 if TYPE_CHECKING:
@@ -52,16 +53,29 @@ class HostsPlan:
         return ["ip", "netns", "exec", self.host(i).netns]
 
     def router_args(self, i: int) -> list[str]:
-        listen = {self.router_endpoint(i, "tcp"), self.router_endpoint(i)}  # tcp always: readiness, monitor
+        """Host i's router: it listens on tcp (and udp), and links to the routers of the hosts before it.
+        With udp, each router link is one Zenoh transport of two links, tcp (reliable: declarations,
+        liveliness, telemetry) and udp (best effort: the s messages), so that loss on udp stays loss."""
+        schemes = ("tcp", "udp") if self.transport == "udp" else ("tcp",)
         args = ["router", "--lease-ms", str(ROUTER_LEASE_MS)]
-        for ep in sorted(listen):
-            args += ["--listen", ep]
+        if self.transport == "udp":
+            args += ["--max-links", str(len(schemes))]
+        for scheme in schemes:
+            args += ["--listen", self.router_endpoint(i, scheme)]
         for j in range(1, i):
-            args += ["--connect", self.router_endpoint(j)]
+            for scheme in schemes:
+                args += ["--connect", self.router_endpoint(j, scheme)]
         return args
 
     def agent_connect(self, robot: str) -> list[str]:
-        return [self.router_endpoint(self.placement[robot])]
+        return [self.router_endpoint(self.placement[robot], "tcp")]  # inside its host: no kernel fault there
+
+    def agent_extra(self, fleet: str) -> dict[str, Any]:
+        """The agents' own Zenoh entries: with udp, their s messages are published best effort (Zenoh
+        then routes them over the udp links between the routers)."""
+        if self.transport != "udp":
+            return {}
+        return {"qos/publication": [{"key_exprs": [s_key(fleet, "*")], "config": {"reliability": "best_effort"}}]}
 
     def monitor_endpoint(self) -> str:
         return self.router_endpoint(1, "tcp")

@@ -21,15 +21,16 @@ process, restarted ones with their own PID.
 from __future__ import annotations
 
 import asyncio
+import json
 import os
 import signal
 import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Coroutine
+from typing import Any, Callable, Coroutine
 
-from agent.zconfig import zenoh_config
+from agent.zconfig import EXTRA_ENV, zenoh_config
 from sim.engine.nodefaults import apply, planned_changes
 from sim.fleet import kernelfaults
 from sim.fleet.hosts import HostsPlan, age_percentiles, cross_host_links, round_robin, start_hosts
@@ -164,6 +165,8 @@ class Launcher:
         started = time.time()
         self._launched = time.monotonic()
         env_for = None if self.secrets is None else (lambda role, name: self.secrets.env(user_of(role, name)))
+        if self.hosts is not None and self.hosts.agent_extra(self.sc.fleet):
+            env_for = self._agent_extra_env()
         sup = Supervisor(env_for)
         try:
             await self._fleet(sup)
@@ -181,6 +184,13 @@ class Launcher:
                 "secure": plan.summary() if plan else None,
                 "faults": {"seed": sc.seed, "table": sc.faults.raw, "node_faults": [list(e) for e in self.fault_events]}
                 if sc.faults is not None else None}
+
+    def _agent_extra_env(self) -> Callable[[str, str], dict[str, str]]:
+        """The agents' own Zenoh entries (sim.fleet.hosts.HostsPlan.agent_extra), as a file they read."""
+        assert self.hosts is not None
+        path = self.logs / "agent-zenoh-extra.json"
+        path.write_text(json.dumps(self.hosts.agent_extra(self.sc.fleet)))
+        return lambda role, name: {EXTRA_ENV: str(path)} if role == "agent" else {}
 
     def _interrupt(self, sig: int) -> None:
         self.interrupted = signal.Signals(sig).name

@@ -12,22 +12,27 @@ from agent.zconfig import DEFAULT_ROUTER, zenoh_config
 
 
 def run_router(listen: Sequence[str] = (DEFAULT_ROUTER,), extra: dict[str, object] | None = None,
-               exit_on: str | None = None, connect: Sequence[str] = (), lease_ms: int | None = None) -> int:
+               exit_on: str | None = None, connect: Sequence[str] = (), lease_ms: int | None = None,
+               max_links: int | None = None) -> int:
     """Route until SIGTERM or SIGINT, or, with `exit_on`, until something is put on that key (a
     compose fleet's recorder says so when the run directory is written).
 
     `connect`: other routers to link to (a mesh of one router per host), retried until they answer
     and again after a link is lost; `lease_ms`: how soon a silent link is declared lost (a partition
-    between hosts then takes the other side's liveliness tokens out)."""
+    between hosts then takes the other side's liveliness tokens out); `max_links`: links per transport
+    (2: a tcp and a udp link to the same router, reliable and best-effort traffic each on its own)."""
     import zenoh
 
     die_with_parent()
+    zenoh.init_log_from_env_or("error")  # the router's own errors (a link lost, say) in its log
     stop = threading.Event()
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
     signal.signal(signal.SIGINT, lambda *_: stop.set())
     extra = dict(extra or {})
     if lease_ms is not None:
         extra["transport/link/tx/lease"] = lease_ms
+    if max_links is not None:
+        extra["transport/unicast/max_links"] = max_links
     conf = zenoh_config("router", listen=listen, connect=connect, extra=extra, connect_retry=bool(connect))
     with zenoh.open(conf) as session:
         sub = session.declare_subscriber(exit_on, lambda _sample: stop.set()) if exit_on else None
