@@ -304,3 +304,21 @@ def test_age_percentiles_over_every_robot():
     assert age_percentiles(hist, 0.01) == {"p50_s": 0.0, "p99_s": 0.01}
     assert age_percentiles(hist + [{"9": 2}], 0.01)["p99_s"] == pytest.approx(0.09)
     assert age_percentiles([], 0.01) == {"p50_s": None, "p99_s": None}
+
+
+def test_udp_router_links_carry_tcp_and_udp_and_s_goes_best_effort():
+    from sim.fleet.hosts import HostsPlan
+
+    class Net:  # only the hosts' addresses are read
+        hosts = [type("H", (), {"addr": f"10.77.0.{i}", "index": i, "netns": f"ns{i}"})() for i in (1, 2, 3)]
+
+    udp, tcp = HostsPlan(Net(), {"r1": 1}, "udp"), HostsPlan(Net(), {"r1": 1}, "tcp")
+    assert udp.router_args(3) == ["router", "--lease-ms", "2000", "--max-links", "2",
+                                  "--listen", "tcp/10.77.0.3:7447", "--listen", "udp/10.77.0.3:7447",
+                                  "--connect", "tcp/10.77.0.1:7447", "--connect", "udp/10.77.0.1:7447",
+                                  "--connect", "tcp/10.77.0.2:7447", "--connect", "udp/10.77.0.2:7447"]
+    assert tcp.router_args(1) == ["router", "--lease-ms", "2000", "--listen", "tcp/10.77.0.1:7447"]
+    assert udp.agent_connect("r1") == ["tcp/10.77.0.1:7447"]  # inside the host: never a kernel fault
+    assert udp.agent_extra("f") == {"qos/publication": [{"key_exprs": ["pathsync/f/*/s"],
+                                                         "config": {"reliability": "best_effort"}}]}
+    assert tcp.agent_extra("f") == {}
