@@ -9,10 +9,9 @@ Every fault holds for a window of time [start_s, end_s) (end_s defaults to
 forever) and, for link faults, to a link selector: one directed link
 "r1->r2", both directions "r1<->r2", a list of those, or "all".
 
-Randomness: one root seed (the scenario's `seed`) derives one numpy Generator
-per directed link through a SeedSequence whose spawn key names the link
-(`link_rng`), so a link's draws depend on the seed and the link's name only,
-never on the order in which links or robots are iterated.
+Randomness: every draw about a message is a pure function of (root seed, directed
+link, the message's seq, fault kind) (`agent.fate`), so a message's fate depends on
+neither the order in which links, robots or messages are handled nor on restarts.
 
 The `[faults]` table of a scenario file
 ---------------------------------------
@@ -86,13 +85,12 @@ Every sub-table is optional; each fault kind is an array of tables.
 
 from __future__ import annotations
 
-import hashlib
 import math
 from dataclasses import dataclass, field
 from typing import Any, Iterable, Sequence, Union
 
-import numpy as np
-
+from agent.fate import (DELAY, DUPLICATE, GE_LOSS, LOSS, REORDER, GilbertElliottChain, delay_draw, draw, ge_lost,
+                        name_key, seed_key)
 from topology.fields import Errors, Table
 
 INF = math.inf
@@ -101,8 +99,6 @@ Link = tuple[str, str]  # (sender, receiver): one directed link
 DISTRIBUTIONS = ("none", "uniform", "normal", "exponential")
 SHAPES = ("halves", "isolate", "bridge", "groups")
 RESTART_STATES = ("fresh", "resume")
-
-STREAM_LINK = 1  # first spawn-key word of a link's generator (room for other streams later)
 
 
 def link_name(link: Link) -> str:
@@ -165,15 +161,9 @@ class Delay:
     jitter_s: float = 0.0
     distribution: str = "none"
 
-    def draw(self, rng: np.random.Generator) -> float:
-        """This fault's delay for one message (before clipping the total at 0)."""
-        if self.jitter_s <= 0.0 or self.distribution == "none":
-            return self.delay_s
-        if self.distribution == "uniform":
-            return self.delay_s + float(rng.uniform(-self.jitter_s, self.jitter_s))
-        if self.distribution == "normal":
-            return self.delay_s + float(rng.normal(0.0, self.jitter_s))
-        return self.delay_s + float(rng.exponential(self.jitter_s))
+    def draw(self, u0: float, u1: float) -> float:
+        """This fault's delay for one message from its two uniforms (before clipping the total at 0)."""
+        return delay_draw(self.delay_s, self.jitter_s, DISTRIBUTIONS.index(self.distribution), u0, u1)
 
 
 @dataclass(frozen=True)
@@ -205,25 +195,22 @@ class GilbertElliott:
         return (1.0 - b) * self.loss_good + b * self.loss_bad
 
 
-@dataclass
 class GilbertElliottState:
-    """The chain's state on one directed link (starts good)."""
+    """The Gilbert-Elliott chains of one directed link, one per burst fault (agent.fate): the state at
+    seq k depends on the seed, the link and k only."""
 
-    bad: bool = False
+    def __init__(self, seed_k: int, link_k: int) -> None:
+        self.seed_k, self.link_k = seed_k, link_k
+        self.chains: dict[int, GilbertElliottChain] = {}
 
-    def step(self, ge: GilbertElliott, rng: np.random.Generator) -> bool:
-        """One message: True if it is lost.  As netem does, the loss is drawn in the state the
-        message finds, and the chain moves on for the next one."""
-        u_move, u_loss = rng.random(2)
-        if self.bad:
-            lost = u_loss < ge.loss_bad
-            if u_move < ge.r:
-                self.bad = False
-        else:
-            lost = u_loss < ge.loss_good
-            if u_move < ge.p:
-                self.bad = True
-        return bool(lost)
+    def lost(self, k: int, ge: GilbertElliott, seq: int) -> bool:
+        """Message seq, on the chain of burst fault k: lost in the state of its own seq (as netem,
+        the loss is drawn in the state the message finds)."""
+        chain = self.chains.get(k)
+        if chain is None:
+            chain = self.chains[k] = GilbertElliottChain(self.seed_k, self.link_k, k, ge.p, ge.r)
+        u_loss = draw(self.seed_k, self.link_k, seq, GE_LOSS, k, 0, 0)
+        return bool(ge_lost(chain.bad_at(seq), ge.loss_bad, ge.loss_good, u_loss))
 
 
 @dataclass(frozen=True)
@@ -372,14 +359,9 @@ class Fate:
         return bool(self.delays_s)
 
 
-def _name_key(name: str) -> int:
-    return int.from_bytes(hashlib.blake2b(name.encode(), digest_size=8).digest(), "big")
-
-
-def link_rng(root_seed: int, link: Link) -> np.random.Generator:
-    """The generator of one directed link: SeedSequence(root_seed) with a spawn key naming the link."""
-    ss = np.random.SeedSequence(root_seed, spawn_key=(STREAM_LINK, _name_key(link[0]), _name_key(link[1])))
-    return np.random.Generator(np.random.PCG64(ss))
+def link_key(link: Link) -> int:
+    """The 64-bit key of a directed link, from its name (agent.fate)."""
+    return name_key(link_name(link))
 
 
 @dataclass(frozen=True)
@@ -409,51 +391,49 @@ class FaultSchedule:
                 return c.label
         return "switching" if any(s.cuts(link, t) for s in self.switching) else ""
 
-    def drops(self, link: Link, t: float, rng: np.random.Generator,
-              ge_states: dict[int, GilbertElliottState]) -> str:
-        """'' if the message survives, else why it is lost ('loss' or 'burst').  Every active chain
-        steps once per message, whatever the others decide."""
-        reason = ""
-        for f in self.losses:
-            if f.window.active(t) and f.links.covers(link) and rng.random() < f.p and not reason:
-                reason = "loss"
+    def drops(self, link: Link, t: float, seq: int, ch: "GilbertElliottState") -> str:
+        """'' if message seq survives, else why it is lost ('loss' or 'burst').  Each fault draws
+        its own uniform of this message (agent.fate), so one fault's draw never moves another's."""
+        sk, lk = ch.seed_k, ch.link_k
+        for i, f in enumerate(self.losses):
+            if f.window.active(t) and f.links.covers(link) and draw(sk, lk, seq, LOSS, i, 0, 0) < f.p:
+                return "loss"
         for k, f in enumerate(self.bursts):
-            if f.window.active(t) and f.links.covers(link):
-                if ge_states.setdefault(k, GilbertElliottState()).step(f, rng) and not reason:
-                    reason = "burst"
-        return reason
+            if f.window.active(t) and f.links.covers(link) and ch.lost(k, f, seq):
+                return "burst"
+        return ""
 
-    def duplicates(self, link: Link, t: float, rng: np.random.Generator) -> bool:
-        dup = False
-        for f in self.duplicates_:
-            if f.window.active(t) and f.links.covers(link) and rng.random() < f.p:
-                dup = True
-        return dup
+    def duplicates(self, link: Link, t: float, seq: int, seed_k: int, link_k: int) -> bool:
+        return any(f.window.active(t) and f.links.covers(link) and draw(seed_k, link_k, seq, DUPLICATE, i, 0, 0) < f.p
+                   for i, f in enumerate(self.duplicates_))
 
-    def delay_s(self, link: Link, t: float, rng: np.random.Generator) -> float:
-        """The sum of the active delays' draws, clipped at 0."""
-        return max(0.0, math.fsum(f.draw(rng) for f in self.delays if f.window.active(t) and f.links.covers(link)))
+    def delay_s(self, link: Link, t: float, seq: int, seed_k: int, link_k: int, copy: int = 0) -> float:
+        """The sum of the active delays' draws for this copy of message seq, clipped at 0."""
+        return max(0.0, math.fsum(f.draw(draw(seed_k, link_k, seq, DELAY, i, copy, 0),
+                                         draw(seed_k, link_k, seq, DELAY, i, copy, 1))
+                                  for i, f in enumerate(self.delays) if f.window.active(t) and f.links.covers(link)))
 
-    def reorder_hold_s(self, link: Link, t: float, rng: np.random.Generator) -> float:
+    def reorder_hold_s(self, link: Link, t: float, seq: int, seed_k: int, link_k: int, copy: int = 0) -> float:
         hold = 0.0
-        for f in self.reorders:
-            if f.window.active(t) and f.links.covers(link) and rng.random() < f.p:
+        for i, f in enumerate(self.reorders):
+            if f.window.active(t) and f.links.covers(link) and draw(seed_k, link_k, seq, REORDER, i, copy, 0) < f.p:
                 hold += f.hold_s
         return hold
 
-    def fate(self, link: Link, t: float, rng: np.random.Generator,
-             ge_states: dict[int, GilbertElliottState]) -> Fate:
-        """A message sent on `link` at t: cut, else lost, else one or two copies with their delays."""
+    def fate(self, link: Link, t: float, seq: int, ch: "GilbertElliottState") -> Fate:
+        """Message seq sent on `link` at t: cut, else lost, else one or two copies with their delays.
+        A pure function of (seed, link, seq, t) and the schedule."""
         if self.is_cut(link, t):
             return Fate(cut=True)
-        reason = self.drops(link, t, rng, ge_states)
+        reason = self.drops(link, t, seq, ch)
         if reason:
             return Fate(dropped=reason)
-        copies = 2 if self.duplicates(link, t, rng) else 1
+        sk, lk = ch.seed_k, ch.link_k
+        copies = 2 if self.duplicates(link, t, seq, sk, lk) else 1
         delays, held = [], []
-        for _ in range(copies):
-            d = self.delay_s(link, t, rng)
-            h = self.reorder_hold_s(link, t, rng)
+        for c in range(copies):
+            d = self.delay_s(link, t, seq, sk, lk, c)
+            h = self.reorder_hold_s(link, t, seq, sk, lk, c)
             delays.append(d + h)
             held.append(h > 0.0)
         return Fate(delays_s=tuple(delays), held=tuple(held))
@@ -483,16 +463,17 @@ class FaultSchedule:
 
 
 class LinkChannel:
-    """One directed link's random state: its generator and its Gilbert-Elliott chains."""
+    """One directed link's fates: its keys and its Gilbert-Elliott chains.  A fate depends on the
+    message's seq, not on the order of the calls, so a restarted channel gives the same fates."""
 
     def __init__(self, schedule: FaultSchedule, link: Link, root_seed: int) -> None:
         self.schedule = schedule
         self.link = link
-        self.rng = link_rng(root_seed, link)
-        self.ge: dict[int, GilbertElliottState] = {}
+        self.ge = GilbertElliottState(seed_key(root_seed), link_key(link))
 
-    def fate(self, t: float) -> Fate:
-        return self.schedule.fate(self.link, t, self.rng, self.ge)
+    def fate(self, t: float, seq: int | None) -> Fate:
+        """The fate of message seq at t (None: a message without a readable seq, judged as seq -1)."""
+        return self.schedule.fate(self.link, t, -1 if seq is None else seq, self.ge)
 
 
 # -- parsing the [faults] table ----------------------------------------------------------------

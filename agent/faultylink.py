@@ -94,7 +94,7 @@ class FaultyLinks:
             return
         self.counts["received"] += 1
         self._watch(now)
-        fate = ch.fate(now)
+        fate = ch.fate(now, _seq(payload))
         if fate.cut:
             self.counts["cut"] += 1  # the cut itself is logged when it begins
             return

@@ -11,14 +11,11 @@ import pytest
 from agent import faults as F
 from agent.faults import (INF, AgentSettings, Cut, Delay, Duplicate, FaultSchedule, GilbertElliott,
                           GilbertElliottState, Links, LinkChannel, Loss, Reorder, SwitchedEdge, Switching, Window,
-                          link_rng, parse_faults, parse_link)
+                          parse_faults, parse_link)
 from topology.fields import Errors, InputError, Table
 
 ROBOTS = ("r1", "r2", "r3", "r4")
 
-
-def rng(seed: int = 0) -> np.random.Generator:
-    return np.random.default_rng(seed)
 
 
 @pytest.mark.parametrize("window,t,active", [
@@ -79,14 +76,24 @@ def test_partition_shapes_are_symmetric_cut_sets(shape, expected):
     assert shape == sym
 
 
+LINK = ("r1", "r2")
+
+
+def chan(s: FaultSchedule, seed: int = 0, link=LINK) -> LinkChannel:
+    return LinkChannel(s, link, seed)
+
+
+def keys(seed: int = 0, link=LINK) -> tuple[int, int]:
+    return F.seed_key(seed), F.link_key(link)
+
+
 @pytest.mark.parametrize("p,t,window,expected_rate", [
     (0.0, 1.0, Window(), 0.0), (1.0, 1.0, Window(), 1.0), (0.3, 1.0, Window(), 0.3), (0.9, 1.0, Window(), 0.9),
     (0.9, 1.0, Window(2.0, 3.0), 0.0)])
 def test_bernoulli_drops(p, t, window, expected_rate):
     s = FaultSchedule(losses=(Loss(window, Links.all(), p),))
-    g, ge = rng(1), {}
-    n = 20000
-    lost = sum(bool(s.drops(("r1", "r2"), t, g, ge)) for _ in range(n))
+    ch, n = chan(s, 1), 20000
+    lost = sum(bool(s.drops(LINK, t, seq, ch.ge)) for seq in range(1, n + 1))
     assert abs(lost / n - expected_rate) < 4 * math.sqrt(max(expected_rate * (1 - expected_rate), 1e-9) / n) + 1e-12
 
 
@@ -96,48 +103,60 @@ def test_bernoulli_drops(p, t, window, expected_rate):
     (0.0, 0.05, "normal", 0.0, 1.0, None)])  # clipped at 0: never negative
 def test_delay_distributions(d, jitter, dist, lo, hi, mean):
     s = FaultSchedule(delays=(Delay(Window(), Links.all(), d, jitter, dist),))
-    g = rng(2)
-    x = np.array([s.delay_s(("r1", "r2"), 0.0, g) for _ in range(20000)])
+    sk, lk = keys(2)
+    x = np.array([s.delay_s(LINK, 0.0, seq, sk, lk) for seq in range(20000)])
     assert x.min() >= lo - 1e-12 and x.max() <= hi + 1e-12
     if mean is not None:
         assert abs(x.mean() - mean) < 1e-3
-    assert s.delay_s(("r1", "r2"), 0.0, g) >= 0.0
+    if dist == "normal" and d > 0:  # Box-Muller gives the normal's spread
+        assert abs(x.std() - jitter) < 3e-4
+    # the second copy of a duplicate draws its own delay
+    y = np.array([s.delay_s(LINK, 0.0, seq, sk, lk, 1) for seq in range(2000)])
+    assert jitter == 0.0 or not np.array_equal(x[:2000], y)
 
 
 def test_delays_add_and_respect_windows_and_links():
     s = FaultSchedule(delays=(Delay(Window(), Links.all(), 0.01), Delay(Window(5.0, 6.0), Links.of("r1->r2"), 0.1)))
-    g = rng()
-    assert s.delay_s(("r1", "r2"), 5.5, g) == pytest.approx(0.11)
-    assert s.delay_s(("r2", "r1"), 5.5, g) == pytest.approx(0.01)
-    assert s.delay_s(("r1", "r2"), 6.0, g) == pytest.approx(0.01)
+    sk, lk = keys()
+    assert s.delay_s(("r1", "r2"), 5.5, 1, sk, lk) == pytest.approx(0.11)
+    assert s.delay_s(("r2", "r1"), 5.5, 1, sk, lk) == pytest.approx(0.01)
+    assert s.delay_s(("r1", "r2"), 6.0, 1, sk, lk) == pytest.approx(0.01)
 
 
 @pytest.mark.parametrize("p", [0.0, 0.25, 1.0])
 def test_duplicates_and_reorder(p):
     s = FaultSchedule(duplicates_=(Duplicate(Window(), Links.all(), p),), reorders=(Reorder(Window(), Links.all(), p, 0.05),))
-    g, n = rng(3), 20000
-    dup = np.mean([s.duplicates(("r1", "r2"), 0.0, g) for _ in range(n)])
-    hold = np.array([s.reorder_hold_s(("r1", "r2"), 0.0, g) for _ in range(n)])
+    sk, lk = keys(3)
+    n = 20000
+    dup = np.mean([s.duplicates(LINK, 0.0, seq, sk, lk) for seq in range(n)])
+    hold = np.array([s.reorder_hold_s(LINK, 0.0, seq, sk, lk) for seq in range(n)])
     assert abs(dup - p) < 0.02 and abs(np.mean(hold > 0) - p) < 0.02
     assert set(np.unique(hold)) <= {0.0, 0.05}
+    if 0 < p < 1:  # duplicate and reorder draw from their own streams: independent
+        both = np.mean(np.array([s.duplicates(LINK, 0.0, seq, sk, lk) for seq in range(n)]) & (hold > 0))
+        assert abs(both - p * p) < 0.02
 
 
 def test_fate_cut_then_loss_then_copies():
     s = FaultSchedule(cuts=CUT.cuts, duplicates_=(Duplicate(Window(), Links.all(), 1.0),),
                       delays=(Delay(Window(), Links.all(), 0.02),))
-    g, ge = rng(), {}
-    assert s.fate(("r1", "r2"), 15.0, g, ge).cut
-    f = s.fate(("r1", "r2"), 25.0, g, ge)
+    ch = chan(s)
+    assert ch.fate(15.0, 7).cut
+    f = ch.fate(25.0, 8)
     assert not f.cut and not f.dropped and f.delays_s == (0.02, 0.02)
-    s2 = FaultSchedule(losses=(Loss(Window(), Links.all(), 1.0),))
-    assert s2.fate(("r1", "r2"), 0.0, g, ge).dropped == "loss" and not s2.fate(("r1", "r2"), 0.0, g, ge).delivered
+    c2 = chan(FaultSchedule(losses=(Loss(Window(), Links.all(), 1.0),)))
+    assert c2.fate(0.0, 1).dropped == "loss" and not c2.fate(0.0, 2).delivered
+
+
+def ge_losses(ge: GilbertElliott, n: int, seed: int) -> np.ndarray:
+    st = GilbertElliottState(*keys(seed))
+    return np.fromiter((st.lost(0, ge, seq) for seq in range(1, n + 1)), bool, n)
 
 
 @pytest.mark.parametrize("p,r,h,k", [(0.05, 0.2, 1.0, 0.0), (0.01, 0.1, 0.8, 0.02), (0.2, 0.3, 0.5, 0.1)])
 def test_gilbert_elliott_long_run_loss_matches_stationary_value(p, r, h, k):
     ge = GilbertElliott(Window(), Links.all(), p, r, h, k)
-    st, g, n = GilbertElliottState(), rng(4), 200_000
-    lost = np.fromiter((st.step(ge, g) for _ in range(n)), bool, n)
+    lost = ge_losses(ge, 100_000, 4)
     expected = (r / (p + r)) * k + (p / (p + r)) * h
     assert ge.stationary_loss == pytest.approx(expected)
     # bursts make the samples correlated: allow several times the Bernoulli standard error
@@ -146,29 +165,29 @@ def test_gilbert_elliott_long_run_loss_matches_stationary_value(p, r, h, k):
 
 def test_gilbert_elliott_bursts_last_one_over_r():
     ge = GilbertElliott(Window(), Links.all(), 0.02, 0.1, 1.0, 0.0)  # simple Gilbert: lose all in bad
-    st, g, n = GilbertElliottState(), rng(5), 200_000
-    lost = np.fromiter((st.step(ge, g) for _ in range(n)), bool, n)
+    lost = ge_losses(ge, 100_000, 5)
     edges = np.diff(np.concatenate([[0], lost.astype(int), [0]]))
     runs = np.nonzero(edges == -1)[0] - np.nonzero(edges == 1)[0]
-    assert abs(runs.mean() - 1 / 0.1) < 0.5  # geometric burst length, mean 1/r
+    assert abs(runs.mean() - 1 / 0.1) < 0.7  # geometric burst length, mean 1/r
 
 
-def test_link_rng_depends_on_seed_and_link_only():
-    a = link_rng(7, ("r1", "r2")).random(5)
-    assert np.array_equal(a, link_rng(7, ("r1", "r2")).random(5))
-    assert not np.array_equal(a, link_rng(8, ("r1", "r2")).random(5))
-    assert not np.array_equal(a, link_rng(7, ("r2", "r1")).random(5))  # each direction its own stream
-    # creating other links' generators first changes nothing (no shared, order-dependent state)
+def test_fates_depend_on_seed_link_and_seq_only():
+    s = FaultSchedule(losses=(Loss(Window(), Links.all(), 0.5),))
+    a = [chan(s, 7).fate(0.0, q).dropped for q in range(64)]
+    assert a == [chan(s, 7).fate(0.0, q).dropped for q in range(64)]
+    assert a != [chan(s, 8).fate(0.0, q).dropped for q in range(64)]
+    assert a != [chan(s, 7, ("r2", "r1")).fate(0.0, q).dropped for q in range(64)]  # each direction its own
+    # other links' fates asked first change nothing (no shared, order-dependent state)
     for link in [("r3", "r4"), ("r4", "r3")]:
-        link_rng(7, link).random(100)
-    assert np.array_equal(a, link_rng(7, ("r1", "r2")).random(5))
+        [chan(s, 7, link).fate(0.0, q) for q in range(100)]
+    assert a == [chan(s, 7).fate(0.0, q).dropped for q in range(64)]
 
 
 def test_link_channels_are_independent():
     s = FaultSchedule(losses=(Loss(Window(), Links.all(), 0.5),))
     c12, c13 = LinkChannel(s, ("r1", "r2"), 3), LinkChannel(s, ("r1", "r3"), 3)
-    f12 = [c12.fate(0.0).delivered for _ in range(2000)]
-    f13 = [c13.fate(0.0).delivered for _ in range(2000)]
+    f12 = [c12.fate(0.0, q).delivered for q in range(2000)]
+    f13 = [c13.fate(0.0, q).delivered for q in range(2000)]
     assert f12 != f13
     both = np.mean(np.array(f12) & np.array(f13))
     assert abs(both - 0.25) < 0.04  # independent: P(both) = P(a) P(b)

@@ -20,7 +20,7 @@ being the receiver (the fault sits on its receive path):
     drop       "r1->r2 seq=12 loss" | "... burst"
     delay      "r1->r2 seq=12 0.050000"            (only when the delay is not 0)
     duplicate  "r1->r2 seq=12"
-    reorder    "r1->r2 seq=12 held 0.050000"
+    reorder    "r1->r2 seq=12 held"
     cut        "r1->r2 partition halves" / uncut "r1->r2"   (when a link's state changes)
     overflow   "r1->r2 36"                           (oldest messages lost from a full ring)
 """
@@ -41,11 +41,12 @@ Event = tuple[float, str, str, str]
 DUE_TOL = 1e-9
 
 
-def _seq(payload: bytes) -> str:
+def _seq(payload: bytes) -> int | None:
     try:
-        return str(msgpack.unpackb(payload, raw=False).get("seq"))
+        seq = msgpack.unpackb(payload, raw=False).get("seq")
     except Exception:
-        return "?"
+        return None
+    return seq if isinstance(seq, int) and not isinstance(seq, bool) else None
 
 
 class SimTransport:
@@ -147,23 +148,25 @@ class SimNetwork:
     def send(self, sender: str, payload: bytes) -> None:
         t = self.now_s
         self.sent += 1
+        seq = _seq(payload)  # the fate is a function of the message's seq (agent.fate)
+        shown = "?" if seq is None else seq
         for j in self.neighbours[sender]:
             if not self.up[j]:
                 continue  # no process there to receive it
             link = (sender, j)
-            fate = self.channels[link].fate(t)
+            fate = self.channels[link].fate(t, seq)
             if fate.cut:
                 continue  # the cut itself is logged when it begins
             if fate.dropped:
-                self.log(t, "drop", j, f"{link_name(link)} seq={_seq(payload)} {fate.dropped}")
+                self.log(t, "drop", j, f"{link_name(link)} seq={shown} {fate.dropped}")
                 continue
             if len(fate.delays_s) > 1:
-                self.log(t, "duplicate", j, f"{link_name(link)} seq={_seq(payload)}")
+                self.log(t, "duplicate", j, f"{link_name(link)} seq={shown}")
             for d, held in zip(fate.delays_s, fate.held):
                 if held:
-                    self.log(t, "reorder", j, f"{link_name(link)} seq={_seq(payload)} held")
+                    self.log(t, "reorder", j, f"{link_name(link)} seq={shown} held")
                 if d > 0.0:
-                    self.log(t, "delay", j, f"{link_name(link)} seq={_seq(payload)} {d:.6f}")
+                    self.log(t, "delay", j, f"{link_name(link)} seq={shown} {d:.6f}")
                 self._k += 1
                 heapq.heappush(self._queues[j], (t + d, self._k, sender, payload))
 
