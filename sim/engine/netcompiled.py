@@ -1,0 +1,291 @@
+"""The compiled networked simulator: the RobotNode netsim (sim/engine/netsim.py, the reference) as one
+numba kernel (sim/engine/netkernel.py) over the same laws and the same fates.
+
+This module turns a scenario and its fault plan into the kernel's arrays, runs the kernel in
+chunks (growing its buffers when it asks), and turns its integer event records back into
+the reference's events, text for text.  The result has the reference's fields, except that
+what each robot counted comes as `counts` (the reference keeps its RobotNode objects).
+
+    pathsync netsim scenarios/faults/loss.toml --engine compiled --out runs/loss
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any, Callable
+
+import numpy as np
+
+from agent.fate import seed_key
+from agent.faults import DISTRIBUTIONS, FaultSchedule, link_key, link_name, links_of
+from agent.node import DROP_REPORT_S, FUTURE_TOLERANCE_S, S_MARGIN_M, S_RATE_FACTOR, NodeOptions
+from agent.transport import RING_CAPACITY
+from sim.engine.network import Event
+from sim.results.timeseries import COLUMNS, Timeseries
+from sim.scenario import Scenario
+
+REASONS = ("future", "jump", "replay")  # agent.messages.Drop values, netkernel's R_* order
+WHY = ("not alive", "nothing since it was lost")
+CHANGE_KINDS = {"crash": 0, "restart": 1, "pause": 2, "unpause": 3}
+CHUNK_TICKS = 1000  # ticks per kernel call (progress is reported between calls)
+
+
+@dataclass
+class CompiledResult:
+    timeseries: Timeseries
+    events: list[Event]
+    vd_out_of_range: int
+    steps: int
+    status: dict[str, str]
+    counts: dict[str, dict[str, Any]]  # per robot: ticks, published, rx by sender, drops by reason
+    engine: str = "compiled"
+
+
+def supports(sc: Scenario, schedule: FaultSchedule, options: NodeOptions | None = None) -> str:
+    """'' if the compiled engine can run this scenario exactly as the RobotNode netsim, else why not."""
+    try:
+        import numba  # noqa: F401
+    except ImportError:  # pragma: no cover - numba is a dependency
+        return "numba is not installed"
+    if options is not None and options.publish_every != 1:
+        return "publish_every != 1"
+    return ""
+
+
+def _window(ws) -> np.ndarray:
+    return np.array([[w.start_s, w.end_s] for w in ws], dtype=np.float64).reshape(-1, 2)
+
+
+def _cover(faults, links) -> np.ndarray:
+    return np.array([[f.links.covers(l) for l in links] for f in faults], dtype=np.bool_).reshape(len(faults),
+                                                                                                len(links))
+
+
+def _change_ticks(changes, steps: int, dt: float) -> np.ndarray:
+    """The tick at which the netsim's loop applies each change (t <= n dt + 1e-9), -1 if never."""
+    out = np.full(len(changes), -1, dtype=np.int64)
+    n = 0
+    for c, ch in enumerate(changes):
+        while n <= steps and not ch.t <= n * dt + 1e-9:
+            n += 1
+        if n <= steps:
+            out[c] = n
+    return out
+
+
+class CompiledNetSim:
+    def __init__(self, sc: Scenario, schedule: FaultSchedule, *, seed: int | None = None,
+                 options: NodeOptions | None = None) -> None:
+        from sim.engine import netkernel as K
+        from sim.engine.kernel import fleet_arrays
+
+        self.K = K
+        self.sc, self.schedule = sc, schedule
+        self.seed = sc.seed if seed is None else seed
+        why = supports(sc, schedule, options)
+        if why:
+            raise ValueError(f"the compiled netsim cannot run this scenario: {why}")
+        a = schedule.agent
+        self.opts = options or NodeOptions(publish_every=1, telemetry_every=sc.record_every,
+                                           compensate_delay=a.compensate_delay, detect_failures=a.detect_failures,
+                                           stale_timeout_s=a.stale_timeout_s)
+        topo = sc.topology
+        self.robots = list(sc.robot_ids)
+        idx = {r: i for i, r in enumerate(self.robots)}
+        nbrs = [topo.neighbours(r) for r in self.robots]
+        ptr = np.zeros(len(self.robots) + 1, dtype=np.int64)
+        ptr[1:] = np.cumsum([len(x) for x in nbrs])
+        nbr_idx = np.array([idx[j] for x in nbrs for j in x], dtype=np.int64)
+        self.links = [(self.robots[i], self.robots[nbr_idx[p]]) for i in range(len(self.robots))
+                      for p in range(ptr[i], ptr[i + 1])]
+        pos = {l: p for p, l in enumerate(self.links)}
+        rev = np.array([pos[(b, a)] for a, b in self.links], dtype=np.int64)
+        ranks = {r: k for k, r in enumerate(sorted(self.robots))}
+        lam = np.array([r.lam for r in sc.robots], dtype=np.float64)
+        phi = np.array([r.phi for r in sc.robots], dtype=np.float64)
+        s0 = np.array([r.initial.s0 for r in sc.robots], dtype=np.float64)
+        self.dt = sc.dt_s
+        self.net = K.Net(ptr, nbr_idx, rev, np.array([link_key(l) for l in self.links], dtype=np.uint64),
+                         np.array([pos[l] for l in links_of(topo.edges)], dtype=np.int64),
+                         np.array([ranks[r] for r in self.robots], dtype=np.int64), lam, phi, s0,
+                         np.uint64(seed_key(self.seed)), float(self.dt), RING_CAPACITY, bool(a.liveliness),
+                         bool(self.opts.detect_failures), bool(self.opts.compensate_delay),
+                         float(self.opts.stale_timeout_s), float(sc.speed.va_hat),
+                         float(S_RATE_FACTOR * sc.speed.vmax_mps), int(sc.record_every),
+                         bool(schedule.cuts or schedule.switching))
+        self.fleet = fleet_arrays(sc.path_set(), topo.adjacency, topo.degree, sc.coordination(), sc.gains,
+                                  sc.speed.vmin_mps, sc.speed.vmax_mps)
+        self.max_deg = int(np.diff(ptr).max()) if len(self.robots) else 0
+        for name, mine, theirs in (("FUTURE_TOLERANCE_S", K.FUTURE_TOLERANCE_S, FUTURE_TOLERANCE_S),
+                                   ("S_MARGIN_M", K.S_MARGIN_M, S_MARGIN_M),
+                                   ("DROP_REPORT_S", K.DROP_REPORT_S, DROP_REPORT_S)):
+            assert mine == theirs, name
+
+    def _plan(self, steps: int):
+        K, s, L = self.K, self.schedule, self.links
+        edges, ivs, ptr, sw_of = [], [], [0], []
+        for k, sw in enumerate(s.switching):
+            for e in sw.edges:
+                edges.append(e)
+                sw_of.append(k)
+                ivs += list(e.on or ())
+                ptr.append(len(ivs))
+        self.changes = list(s.node_changes())
+        f64 = lambda xs: np.array(xs, dtype=np.float64)  # noqa: E731
+        return K.Plan(
+            _window(f.window for f in s.losses), f64([f.p for f in s.losses]), _cover(s.losses, L),
+            _window(f.window for f in s.bursts), f64([f.p for f in s.bursts]), f64([f.r for f in s.bursts]),
+            f64([f.loss_bad for f in s.bursts]), f64([f.loss_good for f in s.bursts]), _cover(s.bursts, L),
+            _window(f.window for f in s.duplicates_), f64([f.p for f in s.duplicates_]), _cover(s.duplicates_, L),
+            _window(f.window for f in s.delays), f64([f.delay_s for f in s.delays]),
+            f64([f.jitter_s for f in s.delays]),
+            np.array([DISTRIBUTIONS.index(f.distribution) for f in s.delays], dtype=np.int64), _cover(s.delays, L),
+            _window(f.window for f in s.reorders), f64([f.p for f in s.reorders]), f64([f.hold_s for f in s.reorders]),
+            _cover(s.reorders, L),
+            _window(f.window for f in s.cuts), _cover(s.cuts, L),
+            _window(f.window for f in s.switching), f64([f.period_s for f in s.switching]),
+            f64([f.on_s for f in s.switching]),
+            np.array(sw_of, dtype=np.int64), np.array([e.on is None for e in edges], dtype=np.bool_),
+            f64([e.phase_s for e in edges]), np.array(ptr, dtype=np.int64), f64(ivs).reshape(-1, 2),
+            np.array([[l in e.links for l in L] for e in edges], dtype=np.bool_).reshape(len(edges), len(L)),
+            _change_ticks(self.changes, steps, self.dt),
+            np.array([CHANGE_KINDS[c.kind] for c in self.changes], dtype=np.int64),
+            np.array([self.robots.index(c.robot) for c in self.changes], dtype=np.int64),
+            np.array([1 if c.state == "resume" else 0 for c in self.changes], dtype=np.int64))
+
+    def _state(self):
+        K, N, P, G = self.K, len(self.robots), len(self.links), len(self.schedule.bursts)
+        y0 = np.ascontiguousarray(self.sc.initial_state(), dtype=np.float64)
+        return K.State(y0.copy(), y0, np.zeros(N, dtype=np.int64), np.zeros(N, dtype=np.bool_), np.zeros((7, N)),
+                       np.zeros(N, dtype=np.int64), np.zeros(N, dtype=np.int64), np.zeros((N, 3), dtype=np.int64),
+                       np.full(N, -np.inf), np.zeros((P, 3), dtype=np.int64), np.zeros(P, dtype=np.bool_),
+                       np.zeros(P, dtype=np.int64), np.zeros(P), np.zeros(P), np.zeros(P), np.ones(P, dtype=np.bool_),
+                       np.full(P, np.nan), np.full(P, -1, dtype=np.int64), np.zeros(P, dtype=np.int64),
+                       np.zeros(P, dtype=np.bool_), np.zeros((G, P), dtype=np.int64), np.zeros((G, P), dtype=np.bool_),
+                       np.zeros(4, dtype=np.int64))
+
+    def _pool(self, cap: int, old=None):
+        N = len(self.robots)
+        K = self.K
+        new = K.Pool(np.zeros((N, cap)), np.zeros((N, cap), dtype=np.int64), np.zeros((N, cap), dtype=np.int64),
+                     np.zeros((N, cap), dtype=np.int64), np.zeros((N, cap)), np.zeros((N, cap)),
+                     np.zeros(N, dtype=np.int64))
+        if old is not None:
+            c = old.due.shape[1]
+            for a, b in zip(new[:-1], old[:-1]):
+                a[:, :c] = b
+            new.n[:] = old.n
+        return new
+
+    def run(self, duration_s: float | None = None, *,
+            progress: Callable[[float], None] | None = None) -> CompiledResult:
+        sc, K = self.sc, self.K
+        duration = sc.duration_s if duration_s is None else duration_s
+        steps = int(round(duration / self.dt))
+        every = sc.record_every
+        n_rec = steps // every + 1
+        plan = self._plan(steps)
+        st = self._state()
+        N, P = len(self.robots), len(self.links)
+        pool = self._pool(max(16, 4 * self.max_deg + 4))
+        ev_cap = 10 * P + 2 * N + len(self.changes) + 64
+        evi = np.zeros((max(ev_cap * 4, 4096), 6), dtype=np.int64)
+        evf = np.zeros(evi.shape[0])
+        rec = np.full((n_rec, len(COLUMNS), N), np.nan)
+        chunks: list[tuple[np.ndarray, np.ndarray]] = []
+        n = 0
+        while n < steps + 1:
+            stop = min(steps + 1, n + CHUNK_TICKS)
+            reached = K.run_ticks(n, stop, self.fleet, self.net, plan, st, pool, evi, evf, rec, self.max_deg)
+            if reached < stop:  # a buffer wants room before the next tick
+                if st.ints[3] > evi.shape[0] // 2:
+                    chunks.append((evi[:st.ints[3]].copy(), evf[:st.ints[3]].copy()))
+                    st.ints[3] = 0
+                need = pool.n + 2 * np.diff(self.net.nbr_ptr)
+                if need.max(initial=0) > pool.due.shape[1]:
+                    pool = self._pool(2 * pool.due.shape[1], pool)
+            n = reached
+            if progress is not None:
+                progress(min(n, steps) * self.dt)
+        chunks.append((evi[:st.ints[3]].copy(), evf[:st.ints[3]].copy()))
+        events = self._events(np.concatenate([c[0] for c in chunks]), np.concatenate([c[1] for c in chunks]))
+        ts = Timeseries(np.array([(k * every) * self.dt for k in range(n_rec)]), tuple(self.robots),
+                        {c: np.ascontiguousarray(rec[:, ci, :]) for ci, c in enumerate(COLUMNS)})
+        status_names = ("up", "crashed", "paused")
+        counts = {}
+        for i, r in enumerate(self.robots):
+            lo, hi = self.net.nbr_ptr[i], self.net.nbr_ptr[i + 1]
+            rx = {self.robots[self.net.nbr_idx[q]]: int(st.rx[q]) for q in range(lo, hi) if st.rx[q] > 0}
+            drops = {REASONS[c]: int(st.drops[i, c]) for c in range(3) if st.drops[i, c] > 0}
+            counts[r] = {"ticks": int(st.ticks[i]), "published": int(st.published[i]), "rx": dict(sorted(rx.items())),
+                         "drops": dict(sorted(drops.items()))}
+        return CompiledResult(ts, events, int(st.ints[2]), steps, {r: status_names[st.status[i]]
+                                                                     for i, r in enumerate(self.robots)}, counts)
+
+    def _events(self, evi: np.ndarray, evf: np.ndarray) -> list[Event]:
+        """The kernel's records as the reference's (t, kind, robot, detail)."""
+        K, R, L, dt = self.K, self.robots, self.links, self.dt
+        names = [link_name(l) for l in L]
+        cut_labels = [c.label for c in self.schedule.cuts]
+        out: list[Event] = []
+        rows = evi.tolist()
+        vals = evf.tolist()
+        parts: list[tuple[str, str, int]] = []
+        head: Event | None = None
+
+        def close_drops() -> None:
+            nonlocal head
+            if head is not None:
+                by: dict[str, list[str]] = {}
+                for sender, reason, k in sorted(parts):
+                    by.setdefault(sender, []).append(f"{reason}={k}")
+                out.append((head[0], head[1], head[2], "; ".join(f"{s}: {' '.join(p)}" for s, p in by.items())))
+                head = None
+                parts.clear()
+
+        for (n, kind, robot, a, b, c), v in zip(rows, vals):
+            if kind == K.E_DROPS_PART:
+                parts.append((R[a], REASONS[b], c))
+                continue
+            close_drops()
+            t = n * dt
+            r = R[robot]
+            if kind == K.E_DELAY:
+                out.append((t, "delay", r, f"{names[a]} seq={b} {v:.6f}"))
+            elif kind == K.E_DROP:
+                out.append((t, "drop", r, f"{names[a]} seq={b} {'loss' if c == 1 else 'burst'}"))
+            elif kind == K.E_DUPLICATE:
+                out.append((t, "duplicate", r, f"{names[a]} seq={b}"))
+            elif kind == K.E_REORDER:
+                out.append((t, "reorder", r, f"{names[a]} seq={b} held"))
+            elif kind == K.E_DROPS:
+                head = (t, "messages_dropped", r, "")
+            elif kind == K.E_NB_DROPPED:
+                why = f"silent {v:.3f} s" if b == K.W_SILENT else WHY[b]
+                out.append((t, "neighbour_dropped", r, f"{R[a]}: {why}"))
+            elif kind == K.E_NB_READMITTED:
+                out.append((t, "neighbour_readmitted", r, R[a]))
+            elif kind == K.E_CUT:
+                out.append((t, "cut", r, f"{names[a]} {cut_labels[b] if b >= 0 else 'switching'}"))
+            elif kind == K.E_UNCUT:
+                out.append((t, "uncut", r, names[a]))
+            elif kind == K.E_OVERFLOW:
+                out.append((t, "overflow", r, f"{R[a]}->{r} {b}"))
+            elif kind == K.E_CRASH:
+                out.append((t, "crash", r, ""))
+            elif kind == K.E_RESTART:
+                out.append((t, "restart", r, "resume" if a == 1 else "fresh"))
+            elif kind == K.E_PAUSE:
+                out.append((t, "pause", r, ""))
+            elif kind == K.E_UNPAUSE:
+                out.append((t, "unpause", r, ""))
+        close_drops()
+        return out
+
+
+def simulate_compiled(sc: Scenario, schedule: FaultSchedule | None = None, *, seed: int | None = None,
+                      duration_s: float | None = None, options: NodeOptions | None = None,
+                      progress: Callable[[float], None] | None = None) -> CompiledResult:
+    """The compiled netsim of `sc` under `schedule` (none: no faults)."""
+    return CompiledNetSim(sc, schedule or FaultSchedule(), seed=seed, options=options).run(duration_s,
+                                                                                            progress=progress)
