@@ -78,7 +78,7 @@ def cmd_netsim(args: argparse.Namespace) -> int:
     from sim.runs import run_netsim
 
     sc, sched = load_fault_scenario(args.scenario)
-    d, m = run_netsim(sc, sched, args.out, seed=args.seed, duration_s=args.duration)
+    d, m = run_netsim(sc, sched, args.out, seed=args.seed, duration_s=args.duration, engine=args.engine)
     print(summary_line(d, m))
     return 0
 
@@ -285,6 +285,8 @@ def build_parser() -> argparse.ArgumentParser:
     n.add_argument("--out", required=True, help="run directory to write")
     n.add_argument("--duration", type=float, help="simulated seconds (default: the scenario's)")
     n.add_argument("--seed", type=int, help="root seed (default: the scenario's)")
+    n.add_argument("--engine", choices=("nodes", "compiled"),
+                   help="compiled: the numba kernel (default wherever it can run); nodes: one RobotNode per robot")
     n.set_defaults(func=cmd_netsim)
 
     # the subsystems that own their subcommands: each registered here, none by another

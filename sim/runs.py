@@ -37,16 +37,52 @@ def run_simulation(sc: Scenario, out: str | os.PathLike[str], *, duration_s: flo
     return d, metrics
 
 
+NETSIM_ENGINES = ("nodes", "compiled")
+
+
+def netsim_engine(sc: Scenario, schedule: FaultSchedule, engine: str | None = None) -> str:
+    """The networked simulator to run: `engine` if given, else compiled wherever it can run the scenario
+    (sim.engine.netcompiled.supports), else the RobotNode reference."""
+    if engine is not None:
+        if engine not in NETSIM_ENGINES:
+            raise ValueError(f"engine must be one of {', '.join(NETSIM_ENGINES)}, got {engine!r}")
+        return engine
+    from sim.engine.netcompiled import supports
+
+    return "compiled" if not supports(sc, schedule) else "nodes"
+
+
+def simulate_network_with(sc: Scenario, schedule: FaultSchedule, engine: str | None = None, *,
+                          duration_s: float | None = None, progress: Progress | None = None):
+    """The networked simulation of `sc` by `engine` (None: the default, `netsim_engine`)."""
+    engine = netsim_engine(sc, schedule, engine)
+    if engine == "compiled":
+        from sim.engine.netcompiled import simulate_compiled
+
+        return simulate_compiled(sc, schedule, duration_s=duration_s, progress=progress)
+    return simulate_network(sc, schedule, duration_s=duration_s, progress=progress)
+
+
+def robot_counts(res) -> dict[str, dict[str, Any]]:
+    """What each robot counted, as a fleet run's metrics.json has it: from the RobotNodes, or the kernel's."""
+    if hasattr(res, "counts"):
+        return res.counts
+    return {r: {"ticks": n.count.ticks, "published": n.count.published, "rx": dict(sorted(n.count.rx.items())),
+                "drops": dict(sorted(n.count.drops.items()))} for r, n in res.nodes.items()}
+
+
 def run_netsim(sc: Scenario, schedule: FaultSchedule, out: str | os.PathLike[str], *, seed: int | None = None,
-               duration_s: float | None = None, progress: Progress | None = None) -> tuple[Path, dict[str, Any]]:
+               duration_s: float | None = None, progress: Progress | None = None,
+               engine: str | None = None) -> tuple[Path, dict[str, Any]]:
     """`pathsync netsim`: the robot nodes over the simulated network; the run directory as `pathsync sim`
-    writes it, plus the events."""
+    writes it, plus the events.  `engine`: nodes | compiled (None: compiled wherever it can run)."""
     t0 = time.time()
     seed = sc.seed if seed is None else seed
     sc = sc.replace(seed=seed, **({} if duration_s is None else {"duration_s": duration_s}))
+    engine = netsim_engine(sc, schedule, engine)
     d = rundir.begin(out)
     rundir.write_scenario(d, sc if sc.faults or not schedule.raw else sc.replace(faults=schedule.raw))
-    res = simulate_network(sc, schedule, progress=progress)
+    res = simulate_network_with(sc, schedule, engine, progress=progress)
     rundir.write_timeseries(d, res.timeseries)
     rundir.write_events(d, res.events)
     metrics = scenario_metrics(sc, res.timeseries, res.vd_out_of_range)
@@ -54,11 +90,9 @@ def run_netsim(sc: Scenario, schedule: FaultSchedule, out: str | os.PathLike[str
     metrics["events"] = dict(sorted(Counter(e[1] for e in res.events).items()))
     metrics["final_status"] = res.status
     # what each robot counted, as a fleet run's metrics.json has it (from the robots' telemetry)
-    metrics["robots"] = {r: {"ticks": n.count.ticks, "published": n.count.published,
-                             "rx": dict(sorted(n.count.rx.items())), "drops": dict(sorted(n.count.drops.items()))}
-                         for r, n in res.nodes.items()}
+    metrics["robots"] = robot_counts(res)
     rundir.write_json(d / "metrics.json", metrics)
-    rundir.write_json(d / "meta.json", rundir.meta(sc, kind="netsim", steps=res.steps, started_unix=t0,
+    rundir.write_json(d / "meta.json", rundir.meta(sc, kind="netsim", steps=res.steps, engine=engine, started_unix=t0,
                                                    wall_time_s=time.time() - t0))
     rundir.finish(d)
     return d, metrics

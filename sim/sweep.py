@@ -208,11 +208,11 @@ def run_point(data: dict[str, Any], name: str, netsim: bool) -> dict[str, Any]:
     errors.raise_if_any()
     assert sc is not None
     if netsim:
-        from sim.engine.netsim import simulate_network
+        from sim.runs import simulate_network_with
 
         sched = parse_faults(Table(sc.faults, "faults", errors), sc.robot_ids) if sc.faults else FaultSchedule()
         errors.raise_if_any()
-        res = simulate_network(sc, sched)
+        res = simulate_network_with(sc, sched)  # the default engine (compiled wherever it can run)
         ts, out_of_range = res.timeseries, res.vd_out_of_range
     else:
         from sim.engine.ideal import simulate

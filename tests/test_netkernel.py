@@ -1,0 +1,165 @@
+"""The compiled netsim (sim/engine/netcompiled.py, netkernel.py) against the RobotNode netsim, its reference.
+
+Same laws, same fates, same event order: on every scenarios/faults/*.toml the two must write
+the very same events.csv and timeseries.csv equal to 1e-9 (the kernel's libm calls may differ
+from Python's by an ulp, measured: at most 1.4e-17 in F), and on fault tables drawn by
+hypothesis mixing every fault kind (delay in each distribution, Bernoulli and Gilbert-Elliott
+loss, duplicates, reorders, cuts, each partition shape, switching both ways, crash, restart
+fresh and resume, pause with ring overflow, every agent setting), on a ring and on a complete
+graph (degree 3: the neighbour sums are math.fsum's, not two-term additions).
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from agent import node
+from agent.faults import parse_faults
+from sim.engine import netkernel
+from sim.engine.netcompiled import simulate_compiled
+from sim.engine.netsim import load_fault_scenario, simulate_network
+from sim.runs import robot_counts, run_netsim
+from sim.scenario import load_scenario
+from topology.fields import Errors, Table
+from topology.graph import Topology
+
+REPO = Path(__file__).resolve().parent.parent
+FAULT_FILES = sorted((REPO / "scenarios" / "faults").glob("*.toml"))
+ROBOTS = ("r1", "r2", "r3", "r4")
+TOL = 1e-9
+
+
+def test_kernel_constants_are_the_nodes():
+    assert (netkernel.FUTURE_TOLERANCE_S, netkernel.S_MARGIN_M, netkernel.DROP_REPORT_S) == (
+        node.FUTURE_TOLERANCE_S, node.S_MARGIN_M, node.DROP_REPORT_S)
+
+
+def read_ts(path: Path) -> tuple[list[list[str]], np.ndarray]:
+    with open(path) as fh:
+        rows = list(csv.reader(fh))
+    keys = [r[:2] for r in rows[1:]]
+    vals = np.array([[float(x) if x else np.nan for x in r[2:]] for r in rows[1:]])
+    return keys, vals
+
+
+@pytest.mark.parametrize("path", FAULT_FILES, ids=lambda p: p.stem)
+def test_fault_scenarios_give_the_same_run_directory(path, tmp_path):
+    sc, sched = load_fault_scenario(path)
+    a, ma = run_netsim(sc, sched, tmp_path / "nodes", engine="nodes")
+    b, mb = run_netsim(sc, sched, tmp_path / "compiled", engine="compiled")
+    assert (a / "events.csv").read_bytes() == (b / "events.csv").read_bytes()
+    ka, va = read_ts(a / "timeseries.csv")
+    kb, vb = read_ts(b / "timeseries.csv")
+    assert ka == kb and va.shape == vb.shape
+    assert np.array_equal(np.isnan(va), np.isnan(vb))
+    assert np.nanmax(np.abs(va - vb)) <= TOL
+    assert json.loads((a / "meta.json").read_text())["engine"] == "nodes"
+    assert json.loads((b / "meta.json").read_text())["engine"] == "compiled"
+    for key in ("events", "final_status", "robots", "vd_out_of_range_count"):
+        assert ma[key] == mb[key], key
+    assert ma["events"]  # every scenario injects something
+
+
+# -- random fault tables --------------------------------------------------------------------------
+DURATION_S = 4.0
+links = st.sampled_from(["all", "r1->r2", "r2<->r3", ["r3->r4", "r4->r1"], "r1<->r4"])
+
+
+def window(draw, *, required_end: bool = False) -> dict:
+    a = draw(st.floats(0.0, DURATION_S - 0.5, allow_nan=False).map(lambda x: round(x, 2)))
+    b = a + draw(st.floats(0.2, 3.0).map(lambda x: round(x, 2)))
+    out = {"start_s": a}
+    if required_end or draw(st.booleans()):
+        out["end_s"] = b
+    return out
+
+
+@st.composite
+def fault_tables(draw) -> tuple[dict, bool]:
+    f: dict = {}
+    f["agent"] = {"detect_failures": draw(st.booleans()), "stale_timeout_s": draw(st.sampled_from([0.05, 0.2, 0.5])),
+                  "compensate_delay": draw(st.booleans()), "liveliness": draw(st.booleans())}
+    kinds = draw(st.sets(st.sampled_from(["delay", "loss", "gilbert_elliott", "duplicate", "reorder", "cut",
+                                          "partition", "switching"]), min_size=2))
+    p = st.floats(0.0, 0.6).map(lambda x: round(x, 3))
+    if "delay" in kinds:
+        f["delay"] = [{**window(draw), "links": draw(links), "delay_s": draw(st.sampled_from([0.0, 0.01, 0.05])),
+                       "jitter_s": draw(st.sampled_from([0.0, 0.005, 0.03])),
+                       "distribution": draw(st.sampled_from(["none", "uniform", "normal", "exponential"]))}
+                      for _ in range(draw(st.integers(1, 2)))]
+    if "loss" in kinds:
+        f["loss"] = [{**window(draw), "links": draw(links), "p": draw(p)} for _ in range(draw(st.integers(1, 2)))]
+    if "gilbert_elliott" in kinds:
+        f["gilbert_elliott"] = [{**window(draw), "links": draw(links), "p": draw(p), "r": draw(st.floats(0.05, 0.9)),
+                                 "1-h": draw(st.floats(0.5, 1.0)), "1-k": draw(st.floats(0.0, 0.1))}
+                                for _ in range(draw(st.integers(1, 2)))]
+    if "duplicate" in kinds:
+        f["duplicate"] = [{**window(draw), "links": draw(links), "p": draw(p)}]
+    if "reorder" in kinds:
+        f["reorder"] = [{**window(draw), "links": draw(links), "p": draw(p),
+                         "hold_s": draw(st.sampled_from([0.01, 0.03, 0.2]))}]
+    if "cut" in kinds:
+        f["cut"] = [{**window(draw), "links": draw(links)}]
+    if "partition" in kinds:
+        shape = draw(st.sampled_from(["halves", "isolate", "bridge", "groups"]))
+        part = {**window(draw, required_end=True), "shape": shape}
+        if shape == "isolate":
+            part["robot"] = draw(st.sampled_from(ROBOTS))
+        elif shape == "bridge" and draw(st.booleans()):
+            part["bridge"] = draw(st.sampled_from(ROBOTS))
+        elif shape == "groups":
+            part["groups"] = [["r1", "r3"], ["r2"]]
+        f["partition"] = [part]
+    if "switching" in kinds:
+        if draw(st.booleans()):
+            f["switching"] = [{**window(draw), "period_s": 0.7, "on_s": draw(st.sampled_from([0.2, 0.5])),
+                               "edges": [{"link": "r1<->r2", "phase_s": 0.0}, {"link": "r3<->r4", "phase_s": 0.3}]}]
+        else:
+            f["switching"] = [{**window(draw), "edges": [{"link": "r2<->r3", "on": [[0.0, 1.0], [2.2, 3.1]]}]}]
+    # node faults: one life per robot, chosen among none, crash, crash + restart, pause
+    for r in ROBOTS:
+        life = draw(st.sampled_from(["none", "none", "crash", "restart", "pause"]))
+        at = round(draw(st.floats(0.1, 2.0)), 2)
+        if life == "crash":
+            f.setdefault("crash", []).append({"robot": r, "at_s": at})
+        elif life == "restart":
+            f.setdefault("crash", []).append({"robot": r, "at_s": at})
+            f.setdefault("restart", []).append({"robot": r, "at_s": round(at + draw(st.floats(0.0, 1.5)), 2),
+                                                "state": draw(st.sampled_from(["fresh", "resume"]))})
+        elif life == "pause":  # a long pause fills the ring (64 per sender): overflow on resume
+            f.setdefault("pause", []).append({"robot": r, "start_s": at,
+                                              "end_s": round(at + draw(st.sampled_from([0.3, 0.9])), 2)})
+    return f, draw(st.booleans())
+
+
+@pytest.fixture(scope="module")
+def paper():
+    return load_scenario(REPO / "scenarios" / "paper.toml")
+
+
+@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
+@given(table=fault_tables(), seed=st.integers(0, 2**32))
+def test_random_fault_tables_give_the_same_events_and_timeseries(paper, table, seed):
+    faults, complete = table
+    sc = paper.replace(seed=seed)
+    if complete:  # every pair linked: degree 3
+        sc = sc.replace(topology=Topology(ROBOTS, tuple((a, b) for i, a in enumerate(ROBOTS) for b in ROBOTS[i + 1:])))
+    errors = Errors("drawn.toml")
+    sched = parse_faults(Table(faults, "faults", errors), ROBOTS)
+    errors.raise_if_any()
+    ref = simulate_network(sc, sched, duration_s=DURATION_S)
+    got = simulate_compiled(sc, sched, duration_s=DURATION_S)
+    assert got.events == ref.events
+    assert got.status == ref.status and got.vd_out_of_range == ref.vd_out_of_range
+    assert got.counts == robot_counts(ref)
+    for c, a in ref.timeseries.data.items():
+        b = got.timeseries.data[c]
+        assert np.array_equal(np.isnan(a), np.isnan(b)), c
+        assert np.nanmax(np.abs(a - b), initial=0.0) <= TOL, c
