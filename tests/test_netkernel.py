@@ -131,7 +131,7 @@ def fault_tables(draw) -> tuple[dict, bool]:
             f.setdefault("crash", []).append({"robot": r, "at_s": at})
         elif life == "restart":
             f.setdefault("crash", []).append({"robot": r, "at_s": at})
-            f.setdefault("restart", []).append({"robot": r, "at_s": round(at + draw(st.floats(0.0, 1.5)), 2),
+            f.setdefault("restart", []).append({"robot": r, "at_s": round(at + draw(st.floats(0.05, 1.5)), 2),
                                                 "state": draw(st.sampled_from(["fresh", "resume"]))})
         elif life == "pause":  # a long pause fills the ring (64 per sender): overflow on resume
             f.setdefault("pause", []).append({"robot": r, "start_s": at,

@@ -33,12 +33,22 @@ CHUNK_TICKS = 1000  # ticks per kernel call (progress is reported between calls)
 @dataclass
 class CompiledResult:
     timeseries: Timeseries
-    events: list[Event]
     vd_out_of_range: int
     steps: int
     status: dict[str, str]
     counts: dict[str, dict[str, Any]]  # per robot: ticks, published, rx by sender, drops by reason
+    records: tuple[np.ndarray, np.ndarray]  # the kernel's event records
+    decode: Callable[[np.ndarray, np.ndarray], list[Event]]
     engine: str = "compiled"
+    _events: list[Event] | None = None
+
+    @property
+    def events(self) -> list[Event]:
+        """The events as the reference logs them, decoded when first asked for (a sweep never asks:
+        at 20 % loss and a delay on every link, decoding is a third of the run)."""
+        if self._events is None:
+            self._events = self.decode(*self.records)
+        return self._events
 
 
 def supports(sc: Scenario, schedule: FaultSchedule, options: NodeOptions | None = None) -> str:
@@ -208,7 +218,7 @@ class CompiledNetSim:
             if progress is not None:
                 progress(min(n, steps) * self.dt)
         chunks.append((evi[:st.ints[3]].copy(), evf[:st.ints[3]].copy()))
-        events = self._events(np.concatenate([c[0] for c in chunks]), np.concatenate([c[1] for c in chunks]))
+        records = (np.concatenate([c[0] for c in chunks]), np.concatenate([c[1] for c in chunks]))
         ts = Timeseries(np.array([(k * every) * self.dt for k in range(n_rec)]), tuple(self.robots),
                         {c: np.ascontiguousarray(rec[:, ci, :]) for ci, c in enumerate(COLUMNS)})
         status_names = ("up", "crashed", "paused")
@@ -219,8 +229,9 @@ class CompiledNetSim:
             drops = {REASONS[c]: int(st.drops[i, c]) for c in range(3) if st.drops[i, c] > 0}
             counts[r] = {"ticks": int(st.ticks[i]), "published": int(st.published[i]), "rx": dict(sorted(rx.items())),
                          "drops": dict(sorted(drops.items()))}
-        return CompiledResult(ts, events, int(st.ints[2]), steps, {r: status_names[st.status[i]]
-                                                                     for i, r in enumerate(self.robots)}, counts)
+        return CompiledResult(ts, int(st.ints[2]), steps, {r: status_names[st.status[i]]
+                                                         for i, r in enumerate(self.robots)}, counts,
+                              records, self._events)
 
     def _events(self, evi: np.ndarray, evf: np.ndarray) -> list[Event]:
         """The kernel's records as the reference's (t, kind, robot, detail)."""

@@ -31,6 +31,10 @@ from sim.engine.kernel import CIRCLE, LINE, Fleet, njit, numba  # compiles the l
 
 FT.register_numba(numba)
 
+# The helpers are inlined into run_ticks (numba IR inlining): a call passing the State, Plan and Net
+# tuples would cost an atomic reference count per array in them, dozens per robot and tick.
+inline = numba.njit(inline="always", error_model="numpy")
+
 from agent.closedloop import Coordination, closed_loop  # noqa: E402
 from agent.frenet import wrap_angle  # noqa: E402
 from agent.fate import (DELAY, DUPLICATE, GE_LOSS, LOSS, REORDER, delay_draw, ge_advance, ge_lost,  # noqa: E402
@@ -169,15 +173,34 @@ class Pool(NamedTuple):
     n: np.ndarray
 
 
-@njit
+class Work(NamedTuple):
+    """Scratch room, allocated once per kernel call (none inside the tick loop)."""
+
+    partials: np.ndarray
+    delays: np.ndarray
+    gam: np.ndarray
+    comp: np.ndarray
+    idx: np.ndarray
+    counts: np.ndarray
+    skip: np.ndarray
+    order: np.ndarray
+    seqs: np.ndarray
+    ss: np.ndarray
+    ts: np.ndarray
+    qs: np.ndarray
+
+
+@inline
 def _active(w, f, t):
     return w[f, 0] <= t < w[f, 1]
 
 
-@njit
-def correctly_rounded_sum(x, n):
-    """math.fsum of x[:n] (Shewchuk's partials, CPython's final rounding): the correctly rounded sum."""
-    partials = np.empty(n + 1)
+@inline
+def correctly_rounded_sum(x, n, partials):
+    """math.fsum of x[:n] (Shewchuk's partials, CPython's final rounding): the correctly rounded sum.
+    `partials` is room for n + 1 floats.  One or two terms: the IEEE sum is already correctly rounded."""
+    if n <= 2:
+        return 0.0 if n == 0 else x[0] if n == 1 else x[0] + x[1]
     m = 0
     for a in range(n):
         v = x[a]
@@ -194,8 +217,6 @@ def correctly_rounded_sum(x, n):
             v = hi
         partials[i] = v
         m = i + 1
-    if n == 0:
-        return 0.0
     hi = partials[m - 1]
     lo = 0.0
     j = m - 1
@@ -217,7 +238,7 @@ def correctly_rounded_sum(x, n):
     return hi
 
 
-@njit
+@inline
 def _frame(fl, i, s):
     j = fl.slot[i]
     if fl.kind[i] == CIRCLE:
@@ -231,13 +252,13 @@ def _frame(fl, i, s):
                                                     q.period[j], q.table, q.row[j]), s)
 
 
-@njit
+@inline
 def _rates(fl, i, y0, y1, y2, y3, y4, y5, deg, nsum):
     coord = Coordination(fl.lam[i], fl.phi[i], fl.va_hat, fl.vb_hat)
     return closed_loop(y0, y1, y2, y3, y4, y5, _frame(fl, i, y5), fl.gains, coord, deg, nsum)
 
 
-@njit
+@inline
 def _is_cut(pl, p, t):
     for c in range(pl.cut_w.shape[0]):
         if _active(pl.cut_w, c, t) and pl.cut_cov[c, p]:
@@ -263,7 +284,7 @@ def _is_cut(pl, p, t):
     return False, -1
 
 
-@njit
+@inline
 def _event(evi, evf, st, n, kind, robot, a, b, c, v):
     e = st.ints[3]
     evi[e, 0] = n
@@ -276,7 +297,7 @@ def _event(evi, evf, st, n, kind, robot, a, b, c, v):
     st.ints[3] = e + 1
 
 
-@njit
+@inline
 def _restart(net, st, r, resume):
     """A new RobotNode for r: fresh from the initial state, or resuming the crashed one; it knows nothing
     of its neighbours and has counted nothing."""
@@ -300,7 +321,7 @@ def _restart(net, st, r, resume):
             st.unrep[q, c] = 0
 
 
-@njit
+@inline
 def _liveliness(net, st, r, alive, t):
     if not net.liveliness:
         return
@@ -313,7 +334,7 @@ def _liveliness(net, st, r, alive, t):
                 st.nb_lost[q] = t
 
 
-@njit
+@inline
 def _receive(net, st, j, q, seq, s, tm, now):
     """RobotNode.receive of one message from the neighbour at position q of robot j's list."""
     reason = -1
@@ -343,12 +364,12 @@ def _receive(net, st, j, q, seq, s, tm, now):
     st.rx[q] += 1
 
 
-@njit
-def _deliver(net, st, pool, evi, evf, j, n, now):
+@inline
+def _deliver(net, st, pool, evi, evf, j, n, now, work):
     """SimNetwork.deliver: every message due for j, in order of (due, arrival), past the ring dropped."""
     m = pool.n[j]
     limit = now + DUE_TOL
-    idx = np.empty(m, dtype=np.int64)
+    idx = work.idx
     nd = 0
     for a in range(m):
         if pool.due[j, a] <= limit:
@@ -366,11 +387,14 @@ def _deliver(net, st, pool, evi, evf, j, n, now):
         idx[b + 1] = v
     lo, hi = net.nbr_ptr[j], net.nbr_ptr[j + 1]
     deg = hi - lo
-    counts = np.zeros(deg, dtype=np.int64)
+    counts = work.counts
+    skip = work.skip
+    for c in range(deg):
+        counts[c] = 0
+        skip[c] = 0
     for a in range(nd):
         counts[pool.q[j, idx[a]] - lo] += 1
-    skip = np.zeros(deg, dtype=np.int64)
-    order = np.empty(deg, dtype=np.int64)
+    order = work.order
     no = 0
     for c in range(deg):
         if counts[c] > net.ring_cap:
@@ -387,10 +411,7 @@ def _deliver(net, st, pool, evi, evf, j, n, now):
     for a in range(no):
         c = order[a]
         _event(evi, evf, st, n, E_OVERFLOW, j, net.nbr_idx[lo + c], skip[c], 0, 0.0)
-    seqs = np.empty(nd, dtype=np.int64)
-    ss = np.empty(nd)
-    ts = np.empty(nd)
-    qs = np.empty(nd, dtype=np.int64)
+    seqs, ss, ts, qs = work.seqs, work.ss, work.ts, work.qs
     for a in range(nd):
         b = idx[a]
         seqs[a], ss[a], ts[a], qs[a] = pool.seq[j, b], pool.s[j, b], pool.t[j, b], pool.q[j, b]
@@ -409,8 +430,8 @@ def _deliver(net, st, pool, evi, evf, j, n, now):
         _receive(net, st, j, qs[a], seqs[a], ss[a], ts[a], now)
 
 
-@njit
-def _send(net, pl, st, pool, evi, evf, i, n, t, seq, s, tm, scratch):
+@inline
+def _send(net, pl, st, pool, evi, evf, i, n, t, seq, s, tm, work):
     """SimNetwork.send of robot i's message on each directed link to a neighbour."""
     for p in range(net.nbr_ptr[i], net.nbr_ptr[i + 1]):
         j = net.nbr_idx[p]
@@ -452,10 +473,10 @@ def _send(net, pl, st, pool, evi, evf, i, n, t, seq, s, tm, scratch):
             nv = 0
             for f in range(pl.del_d.shape[0]):
                 if _active(pl.del_w, f, t) and pl.del_cov[f, p]:
-                    scratch[nv] = delay_draw(pl.del_d[f], pl.del_j[f], pl.del_dist[f],
+                    work.delays[nv] = delay_draw(pl.del_d[f], pl.del_j[f], pl.del_dist[f],
                                              uniform(key, stream(DELAY, f, c, 0)), uniform(key, stream(DELAY, f, c, 1)))
                     nv += 1
-            d = correctly_rounded_sum(scratch, nv)
+            d = correctly_rounded_sum(work.delays, nv, work.partials)
             if not d > 0.0:
                 d = 0.0
             h = 0.0
@@ -478,8 +499,8 @@ def _send(net, pl, st, pool, evi, evf, i, n, t, seq, s, tm, scratch):
             pool.n[j] = a + 1
 
 
-@njit
-def _row(net, st, evi, evf, i, n, t, gam, comp):
+@inline
+def _row(net, st, evi, evf, i, n, t, work):
     """RobotNode.neighbour_information: (degree, sum of gamma_j) over the neighbours in the row."""
     m = 0
     for q in range(net.nbr_ptr[i], net.nbr_ptr[i + 1]):
@@ -506,16 +527,16 @@ def _row(net, st, evi, evf, i, n, t, gam, comp):
             if not now_in:
                 continue
         jn = net.nbr_idx[q]
-        gam[m] = st.nb_s[q] / net.lam[jn] - net.phi[jn]
-        comp[m] = net.va_hat * (t - st.nb_t[q])
+        work.gam[m] = st.nb_s[q] / net.lam[jn] - net.phi[jn]
+        work.comp[m] = net.va_hat * (t - st.nb_t[q])
         m += 1
-    total = correctly_rounded_sum(gam, m)
+    total = correctly_rounded_sum(work.gam, m, work.partials)
     if net.compensate:
-        total += correctly_rounded_sum(comp, m)
+        total += correctly_rounded_sum(work.comp, m, work.partials)
     return m, total
 
 
-@njit
+@inline
 def _report_drops(net, st, evi, evf, i, n, t):
     lo, hi = net.nbr_ptr[i], net.nbr_ptr[i + 1]
     anything = False
@@ -534,13 +555,13 @@ def _report_drops(net, st, evi, evf, i, n, t):
     st.reported_s[i] = t
 
 
-@njit
-def _step(fl, net, pl, st, pool, evi, evf, i, n, rec, rk, scratch, gam, comp):
+@inline
+def _step(fl, net, pl, st, pool, evi, evf, i, n, rec, rk, work):
     """RobotNode.step(n) of robot i (and the netsim's recording of it)."""
     dt = net.dt
     t = n * dt
     _report_drops(net, st, evi, evf, i, n, t)
-    deg, nsum = _row(net, st, evi, evf, i, n, t, gam, comp)
+    deg, nsum = _row(net, st, evi, evf, i, n, t, work)
     degf = float(deg)
     y = st.y
     a0, a1, a2, a3, a4, a5 = y[0, i], y[1, i], y[2, i], y[3, i], y[4, i], y[5, i]
@@ -566,11 +587,11 @@ def _step(fl, net, pl, st, pool, evi, evf, i, n, rec, rk, scratch, gam, comp):
                                                                            q1.N, q1.V2)
     st.has_eval[i] = True
     st.published[i] += 1
-    _send(net, pl, st, pool, evi, evf, i, n, t, n + 1, y[5, i], (n + 1) * dt, scratch)
+    _send(net, pl, st, pool, evi, evf, i, n, t, n + 1, y[5, i], (n + 1) * dt, work)
     return 1 if outside_limits(q1.vd, fl.vmin, fl.vmax) else 0
 
 
-@njit
+@inline
 def _record(fl, rec, rk, i, x, yy, psi, v_, r_, s, x1, y1, psi1, vd, F, N, V2):
     """One robot's row, in sim.results.timeseries.COLUMNS order (v_, r_: state rows v and r)."""
     rec[rk, 0, i] = x
@@ -594,11 +615,11 @@ def run_ticks(n0, n1, fl, net, pl, st, pool, evi, evf, rec, max_deg):
     """Ticks n0 .. n1 - 1; returns the first tick not run (n1, or earlier when a buffer needs room)."""
     N = st.y.shape[1]
     P = net.nbr_idx.shape[0]
-    nf = pl.del_d.shape[0] + 1
-    scratch = np.empty(nf)
-    gam = np.empty(max_deg + 1)
-    comp = np.empty(max_deg + 1)
     cap = pool.due.shape[1]
+    room = max(pl.del_d.shape[0], max_deg) + 2
+    work = Work(np.empty(room), np.empty(room), np.empty(room), np.empty(room), np.empty(cap, dtype=np.int64),
+                np.empty(room, dtype=np.int64), np.empty(room, dtype=np.int64), np.empty(room, dtype=np.int64),
+                np.empty(cap, dtype=np.int64), np.empty(cap), np.empty(cap), np.empty(cap, dtype=np.int64))
     ev_cap = evi.shape[0]
     per_tick = 10 * P + 2 * N + pl.ch_tick.shape[0] + 8
     for n in range(n0, n1):
@@ -639,11 +660,11 @@ def run_ticks(n0, n1, fl, net, pl, st, pool, evi, evf, rec, max_deg):
             st.ints[0] = c + 1
         for j in range(N):
             if st.status[j] == UP:
-                _deliver(net, st, pool, evi, evf, j, n, t)
+                _deliver(net, st, pool, evi, evf, j, n, t, work)
         rk = n // net.record_every if n % net.record_every == 0 else -1
         for i in range(N):
             if st.status[i] == UP:
-                st.ints[2] += _step(fl, net, pl, st, pool, evi, evf, i, n, rec, rk, scratch, gam, comp)
+                st.ints[2] += _step(fl, net, pl, st, pool, evi, evf, i, n, rec, rk, work)
             elif st.status[i] == PAUSED and rk >= 0 and st.has_eval[i]:
                 ev = st.ev_last
                 _record(fl, rec, rk, i, st.y[0, i], st.y[1, i], st.y[2, i], st.y[3, i], st.y[4, i], st.y[5, i],

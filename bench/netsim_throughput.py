@@ -1,0 +1,120 @@
+"""Robot-steps per second of the two networked simulators on a faulty ring, for growing N.
+
+    python bench/netsim_throughput.py [--sizes 16,64,256] [--compiled-only 1024] [--duration 10]
+                                      [--repeat 1] [--quick]
+
+Each size is a ring of N robots on circles (bench/sim_throughput.py's), every directed link
+with 20 % Bernoulli loss and a delay of 50 ms with uniform jitter of +-10 ms, for --duration
+simulated seconds at dt = 0.01 s.  Both engines run it: the RobotNode netsim
+(sim/engine/netsim.py, one Python object per robot and per message) and the compiled one
+(sim/engine/netcompiled.py); sizes in --compiled-only run the compiled engine alone.  The
+figure is N * steps / wall time of the whole simulation (the events decoded to text
+included; the run directory not written), best of --repeat; a warm-up run of 0.05 s first
+keeps numba's compile (or cache load) out of it.  The compiled engine's time is split
+into the kernel and the decoding of its events ("where the time goes").  Prints one line
+per size and ends with one JSON line {"N": {"compiled": robot_steps_per_s, "nodes": ...}}.
+
+On a shared machine, run it alone (under the heavy-run lock, `flock`).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import sys
+import time
+
+sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+
+from agent.faults import Delay, FaultSchedule, Links, Loss, Window  # noqa: E402
+from sim.scenario import load_scenario_dict  # noqa: E402
+
+FAULTS = FaultSchedule(delays=(Delay(Window(), Links.all(), 0.05, 0.01, "uniform"),),
+                       losses=(Loss(Window(), Links.all(), 0.2),))
+
+
+def ring_scenario(n: int, duration_s: float, dt: float = 0.01):
+    return load_scenario_dict({
+        "name": f"ring{n}", "duration_s": duration_s, "dt_s": dt, "record_rate_hz": 10.0, "seed": 1,
+        "topology": {"generate": {"kind": "ring", "n": n}},
+        "speed": {"vmin_mps": 0.1, "vmax_mps": 6.0, "va_hat": 0.2, "vb_hat": 0.1},
+        "gains": {"k0": 1.0, "epsilon": 2.0, "k1": 3.0, "k2": 3.0, "k3": 3.0, "k4": 2.0},
+        "robot_defaults": {"lambda": 10.0, "path": {"kind": "circle", "center": [0.0, 0.0], "radius_m": 10.0,
+                                                    "start_angle_rad": -math.pi / 2},
+                           "initial": {"s0": 0.0, "x1": 1.0, "y1": 1.0, "psi1_rad": 0.3, "v_mps": 2.0}},
+    })
+
+
+def run_compiled(sc) -> tuple[float, float, int]:
+    """(wall s, of which decoding the events s, events)."""
+    from sim.engine import netcompiled
+
+    sim = netcompiled.CompiledNetSim(sc, FAULTS)
+    decode = [0.0]
+    inner = sim._events
+
+    def timed(evi, evf):
+        t0 = time.perf_counter()
+        out = inner(evi, evf)
+        decode[0] += time.perf_counter() - t0
+        return out
+
+    sim._events = timed
+    t0 = time.perf_counter()
+    res = sim.run()
+    n_events = len(res.events)  # decoded here, inside the timed span
+    return time.perf_counter() - t0, decode[0], n_events
+
+
+def run_nodes(sc) -> tuple[float, float, int]:
+    from sim.engine.netsim import simulate_network
+
+    t0 = time.perf_counter()
+    res = simulate_network(sc, FAULTS)
+    return time.perf_counter() - t0, 0.0, len(res.events)
+
+
+def best(fn, sc, repeat: int) -> tuple[float, float, int]:
+    runs = [fn(sc) for _ in range(repeat)]
+    return min(runs)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--sizes", default="16,64,256", help="sizes both engines run")
+    ap.add_argument("--compiled-only", default="1024", help="sizes only the compiled engine runs")
+    ap.add_argument("--duration", type=float, default=10.0, help="simulated seconds")
+    ap.add_argument("--repeat", type=int, default=1)
+    ap.add_argument("--quick", action="store_true", help="N = 16 only, 1 s (CI)")
+    args = ap.parse_args()
+    sizes = [(int(x), True) for x in args.sizes.split(",") if x]
+    sizes += [(int(x), False) for x in args.compiled_only.split(",") if x]
+    if args.quick:
+        sizes, args.duration = [(16, True)], 1.0
+    print(f"networked simulators, ring of N robots, 20 % loss and 50 +- 10 ms on every link, "
+          f"{args.duration:g} s at dt = 0.01 s; {os.cpu_count()} cores", flush=True)
+    t0 = time.perf_counter()
+    run_compiled(ring_scenario(4, 0.05))
+    print(f"warm-up (compile or cache load) {time.perf_counter() - t0:.2f} s", flush=True)
+    out: dict[str, dict[str, float]] = {}
+    for n, both in sizes:
+        sc = ring_scenario(n, args.duration)
+        steps = int(round(args.duration / sc.dt_s))
+        wall, decode, events = best(run_compiled, sc, args.repeat)
+        row = {"compiled": n * steps / wall}
+        line = (f"N = {n:5d}: compiled {row['compiled']:12.0f} robot-steps/s ({wall:.2f} s, of which "
+                f"{decode:.2f} s decoding {events} events)")
+        if both:
+            wall_n, _, events_n = best(run_nodes, sc, args.repeat)
+            row["nodes"] = n * steps / wall_n
+            line += f"; nodes {row['nodes']:10.0f} ({wall_n:.2f} s); x{row['compiled'] / row['nodes']:.1f}"
+            assert events_n == events, (events_n, events)
+        print(line, flush=True)
+        out[str(n)] = {k: round(v) for k, v in row.items()}
+    print(json.dumps(out))
+
+
+if __name__ == "__main__":
+    main()
