@@ -239,23 +239,22 @@ def correctly_rounded_sum(x, n, partials):
 
 
 @inline
-def _frame(fl, i, s):
+def _rates(fl, i, y0, y1, y2, y3, y4, y5, deg, nsum):
+    """closed_loop of robot i at (y0 .. y5), its target's frame by its kind of path."""
+    coord = Coordination(fl.lam[i], fl.phi[i], fl.va_hat, fl.vb_hat)
     j = fl.slot[i]
     if fl.kind[i] == CIRCLE:
         c = fl.circles
-        return circle_frame(CircleParams(c.cx[j], c.cy[j], c.radius[j], c.direction[j], c.start_angle[j]), s)
+        f = circle_frame(CircleParams(c.cx[j], c.cy[j], c.radius[j], c.direction[j], c.start_angle[j]), y5)
+        return closed_loop(y0, y1, y2, y3, y4, y5, f, fl.gains, coord, deg, nsum)
     if fl.kind[i] == LINE:
         ln = fl.lines
-        return line_frame(LineParams(ln.x0[j], ln.y0[j], ln.heading[j]), s)
+        f = line_frame(LineParams(ln.x0[j], ln.y0[j], ln.heading[j]), y5)
+        return closed_loop(y0, y1, y2, y3, y4, y5, f, fl.gains, coord, deg, nsum)
     q = fl.sines
-    return sine_curvature_frame(SineCurvatureParams(q.x0[j], q.y0[j], q.heading[j], q.c0[j], q.amplitude[j],
-                                                    q.period[j], q.table, q.row[j]), s)
-
-
-@inline
-def _rates(fl, i, y0, y1, y2, y3, y4, y5, deg, nsum):
-    coord = Coordination(fl.lam[i], fl.phi[i], fl.va_hat, fl.vb_hat)
-    return closed_loop(y0, y1, y2, y3, y4, y5, _frame(fl, i, y5), fl.gains, coord, deg, nsum)
+    f = sine_curvature_frame(SineCurvatureParams(q.x0[j], q.y0[j], q.heading[j], q.c0[j], q.amplitude[j],
+                                                 q.period[j], q.table, q.row[j]), y5)
+    return closed_loop(y0, y1, y2, y3, y4, y5, f, fl.gains, coord, deg, nsum)
 
 
 @inline
