@@ -40,7 +40,7 @@ def run_simulation(sc: Scenario, out: str | os.PathLike[str], *, duration_s: flo
 NETSIM_ENGINES = ("nodes", "compiled")
 
 
-def netsim_engine(sc: Scenario, schedule: FaultSchedule, engine: str | None = None) -> str:
+def netsim_engine(sc: Scenario, engine: str | None = None) -> str:
     """The networked simulator to run: `engine` if given, else compiled wherever it can run the scenario
     (sim.engine.netcompiled.supports), else the RobotNode reference."""
     if engine is not None:
@@ -49,18 +49,17 @@ def netsim_engine(sc: Scenario, schedule: FaultSchedule, engine: str | None = No
         return engine
     from sim.engine.netcompiled import supports
 
-    return "compiled" if not supports(sc, schedule) else "nodes"
+    return "compiled" if not supports(sc, sc.faults or FaultSchedule()) else "nodes"
 
 
-def simulate_network_with(sc: Scenario, schedule: FaultSchedule, engine: str | None = None, *,
-                          duration_s: float | None = None, progress: Progress | None = None):
-    """The networked simulation of `sc` by `engine` (None: the default, `netsim_engine`)."""
-    engine = netsim_engine(sc, schedule, engine)
-    if engine == "compiled":
+def simulate_network_with(sc: Scenario, engine: str | None = None, *, duration_s: float | None = None,
+                          progress: Progress | None = None):
+    """The networked simulation of `sc` under its fault plan, by `engine` (None: `netsim_engine`'s choice)."""
+    if netsim_engine(sc, engine) == "compiled":
         from sim.engine.netcompiled import simulate_compiled
 
-        return simulate_compiled(sc, schedule, duration_s=duration_s, progress=progress)
-    return simulate_network(sc, schedule, duration_s=duration_s, progress=progress)
+        return simulate_compiled(sc, sc.faults, duration_s=duration_s, progress=progress)
+    return simulate_network(sc, duration_s=duration_s, progress=progress)
 
 
 def robot_counts(res) -> dict[str, dict[str, Any]]:
@@ -71,18 +70,19 @@ def robot_counts(res) -> dict[str, dict[str, Any]]:
                 "drops": dict(sorted(n.count.drops.items()))} for r, n in res.nodes.items()}
 
 
-def run_netsim(sc: Scenario, schedule: FaultSchedule, out: str | os.PathLike[str], *, seed: int | None = None,
+def run_netsim(sc: Scenario, out: str | os.PathLike[str], *, seed: int | None = None,
                duration_s: float | None = None, progress: Progress | None = None,
                engine: str | None = None) -> tuple[Path, dict[str, Any]]:
-    """`pathsync netsim`: the robot nodes over the simulated network; the run directory as `pathsync sim`
-    writes it, plus the events.  `engine`: nodes | compiled (None: compiled wherever it can run)."""
+    """`pathsync netsim`: the robot nodes over the simulated network, under the scenario's fault plan (none:
+    a perfect network); the run directory as `pathsync sim` writes it, plus the events.  `engine`: nodes |
+    compiled (None: compiled wherever it can run; meta.json records which ran)."""
     t0 = time.time()
     seed = sc.seed if seed is None else seed
     sc = sc.replace(seed=seed, **({} if duration_s is None else {"duration_s": duration_s}))
-    engine = netsim_engine(sc, schedule, engine)
+    engine = netsim_engine(sc, engine)
     d = rundir.begin(out)
-    rundir.write_scenario(d, sc if sc.faults or not schedule.raw else sc.replace(faults=schedule.raw))
-    res = simulate_network_with(sc, schedule, engine, progress=progress)
+    rundir.write_scenario(d, sc)
+    res = simulate_network_with(sc, engine, progress=progress)
     rundir.write_timeseries(d, res.timeseries)
     rundir.write_events(d, res.events)
     metrics = scenario_metrics(sc, res.timeseries, res.vd_out_of_range)

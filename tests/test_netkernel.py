@@ -21,10 +21,10 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from agent import node
-from agent.faults import parse_faults
+from sim.scenario.faults import parse_faults
 from sim.engine import netkernel
 from sim.engine.netcompiled import simulate_compiled
-from sim.engine.netsim import load_fault_scenario, simulate_network
+from sim.engine.netsim import simulate_network
 from sim.runs import robot_counts, run_netsim
 from sim.scenario import load_scenario
 from topology.fields import Errors, Table
@@ -51,9 +51,9 @@ def read_ts(path: Path) -> tuple[list[list[str]], np.ndarray]:
 
 @pytest.mark.parametrize("path", FAULT_FILES, ids=lambda p: p.stem)
 def test_fault_scenarios_give_the_same_run_directory(path, tmp_path):
-    sc, sched = load_fault_scenario(path)
-    a, ma = run_netsim(sc, sched, tmp_path / "nodes", engine="nodes")
-    b, mb = run_netsim(sc, sched, tmp_path / "compiled", engine="compiled")
+    sc = load_scenario(path)
+    a, ma = run_netsim(sc, tmp_path / "nodes", engine="nodes")
+    b, mb = run_netsim(sc, tmp_path / "compiled", engine="compiled")
     assert (a / "events.csv").read_bytes() == (b / "events.csv").read_bytes()
     ka, va = read_ts(a / "timeseries.csv")
     kb, vb = read_ts(b / "timeseries.csv")
