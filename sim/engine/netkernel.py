@@ -27,7 +27,7 @@ from typing import NamedTuple
 import numpy as np
 
 from agent import fate as FT
-from sim.engine.kernel import CIRCLE, LINE, Fleet, njit, numba  # compiles the laws
+from sim.engine.kernel import CIRCLE, LINE, Fleet, _jit as njit, numba  # compiles the laws; cached njit
 
 FT.register_numba(numba)
 
