@@ -68,3 +68,68 @@ def test_same_fates_as_the_simulated_network():
     kinds = {e[1] for e in events}
     assert {"cut", "uncut", "drop", "delay", "duplicate", "reorder"} <= kinds
     assert all("aggregated" in e[3] for e in events if e[1] in ("drop", "delay", "duplicate", "reorder"))
+
+
+class Recorder:
+    """A PerMessageLog-like report: which (link, seq) were dropped."""
+
+    def __init__(self) -> None:
+        self.dropped: set[tuple[str, str, int]] = set()
+
+    def drop(self, t, link, seq, reason):
+        self.dropped.add((link[0], link[1], seq))
+
+    def duplicate(self, *a):
+        pass
+
+    def held(self, *a):
+        pass
+
+    def delay(self, *a):
+        pass
+
+    def cut(self, *a):
+        pass
+
+    def uncut(self, *a):
+        pass
+
+
+def test_same_messages_dropped_whatever_the_arrival_time_order_and_restarts():
+    """The fleet-vs-simulator comparison message by message, at the receive path: 30 % Bernoulli loss on
+    every link plus a Gilbert-Elliott burst on one.  The simulated network judges each message at its
+    send; the fleet's receiver gets the messages late, jittered, out of order, and is restarted half-way
+    (a new process): the same (link, seq) pairs are dropped."""
+    import random
+
+    from agent.faults import GilbertElliott
+    from agent.linkfaults import LinkFaultReceiver
+
+    topo = Topology(("r1", "r2", "r3"), (("r1", "r2"), ("r2", "r3")))
+    sched = FaultSchedule(losses=(Loss(Window(), Links.all(), 0.3),),
+                          bursts=(GilbertElliott(Window(), Links.of("r1->r2"), 0.05, 0.2),))
+    seed, steps = 11, 2000
+    net = SimNetwork(topo, sched, seed)
+    for r in topo.robots:
+        net.attach(r, Sink([0.0]))
+    arrivals = []
+    for n in range(steps):
+        net.advance(n * 0.01)
+        for sender in ("r1", "r3"):
+            payload = SMessage(sender, n + 1, 0.0, n * 0.01).encode()
+            net.send(sender, payload)
+            arrivals.append((n * 0.01 + random.Random(n).uniform(0.0, 0.3), sender, payload))
+    sim_dropped = {tuple(e[3].split()[0].split("->")) + (int(e[3].split()[1][4:]),)
+                   for e in net.events if e[1] == "drop"}
+    random.Random(5).shuffle(arrivals)
+    rec = Recorder()
+    rx = LinkFaultReceiver(sched, seed, "r2", ["r1", "r3"], rec)
+    for k, (t, sender, payload) in enumerate(arrivals):
+        if k == len(arrivals) // 2:
+            rx = LinkFaultReceiver(sched, seed, "r2", ["r1", "r3"], rec)  # the receiving process restarts
+        rx.accept(sender, payload, t)
+    # each pair is (sender, receiver, seq) of a message to r2 (the simulated network also judged r2 -> r1, r3)
+    assert rec.dropped == {d for d in sim_dropped if d[1] == "r2"}
+    burst_link = sum(1 for d in rec.dropped if d[0] == "r1") / steps
+    other = sum(1 for d in rec.dropped if d[0] == "r3") / steps
+    assert 0.25 < other < 0.35 and burst_link > other + 0.1  # 30 %; the burst adds its stationary 20 %
