@@ -163,3 +163,29 @@ def test_random_fault_tables_give_the_same_events_and_timeseries(paper, table, s
         b = got.timeseries.data[c]
         assert np.array_equal(np.isnan(a), np.isnan(b)), c
         assert np.nanmax(np.abs(a - b), initial=0.0) <= TOL, c
+
+
+@pytest.mark.parametrize("flag,engine", [([], "compiled"), (["--engine", "nodes"], "nodes"),
+                                         (["--engine", "compiled"], "compiled")])
+def test_cli_engine_flag_and_meta(flag, engine, tmp_path):
+    import os
+    import subprocess
+    import sys
+
+    env = {**os.environ, "PYTHONPATH": str(REPO)}
+    out = tmp_path / "run"
+    r = subprocess.run([sys.executable, "-m", "sim.cli", "netsim", str(REPO / "scenarios" / "faults" / "loss.toml"),
+                        "--out", str(out), "--duration", "1", *flag], capture_output=True, text=True, env=env)
+    assert r.returncode == 0, r.stderr
+    assert json.loads((out / "meta.json").read_text())["engine"] == engine
+
+
+def test_cli_rejects_an_unknown_engine(tmp_path):
+    import os
+    import subprocess
+    import sys
+
+    env = {**os.environ, "PYTHONPATH": str(REPO)}
+    r = subprocess.run([sys.executable, "-m", "sim.cli", "netsim", str(REPO / "scenarios" / "faults" / "loss.toml"),
+                        "--out", str(tmp_path / "x"), "--engine", "fast"], capture_output=True, text=True, env=env)
+    assert r.returncode == 2 and "invalid choice: 'fast'" in r.stderr and "Traceback" not in r.stderr
