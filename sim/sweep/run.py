@@ -34,9 +34,9 @@ def run_point(data: dict[str, Any], name: str, netsim: bool) -> dict[str, Any]:
     errors.raise_if_any()
     assert sc is not None
     if netsim:
-        from sim.engine.netsim import simulate_network
+        from sim.runs import simulate_network_with
 
-        res = simulate_network(sc)
+        res = simulate_network_with(sc)  # the default engine: compiled wherever it can run
         ts, out_of_range = res.timeseries, res.vd_out_of_range
     else:
         from sim.engine.ideal import simulate
