@@ -119,3 +119,20 @@ def _overload_xp(numba) -> None:
     @overload(xp.index)
     def _index(x, upper):
         return lambda x, upper: min(int(x), upper)
+
+    @overload(xp.clamp)
+    def _clamp(x, lo, hi):
+        return lambda x, lo, hi: min(max(x, lo), hi)
+
+    @overload(xp.locate)
+    def _locate(knots, row, u, count):
+        def impl(knots, row, u, count):
+            lo, hi = 0, count - 1
+            while hi - lo > 1:
+                mid = (lo + hi) // 2
+                if knots[row, mid] <= u:
+                    lo = mid
+                else:
+                    hi = mid
+            return lo
+        return impl

@@ -205,21 +205,126 @@ def _integrate_period(c0: float, a: float, period: float) -> np.ndarray:
     return np.concatenate([[0.0 + 0j], np.cumsum(pieces)])
 
 
-Path = Circle | Line | SineCurvature
-_KINDS = (Circle, Line, SineCurvature)
+class PathTable(NamedTuple):
+    """A path given by its intrinsic equation, tabulated: on segment n, [knots[n], knots[n+1]], the curvature
+    is the quintic cc(s) = sum_j coef[n, j] t^j, t = s - knots[n] (so cc, gc and hc are continuous: each
+    segment is the quintic Hermite interpolant of cc, gc, hc at its ends); psi[n] and (px[n], py[n]) are
+    psiF and p at knots[n], the integrals of cc and of exp(i psiF) from the first knot.  `turn` is
+    psiF(end) - psiF(start); a closed path repeats with period `length` (knots[0] = 0)."""
+
+    knots: np.ndarray
+    coef: np.ndarray
+    psi: np.ndarray
+    px: np.ndarray
+    py: np.ndarray
+    closed: bool
+    length: float
+    turn: float
+
+
+class TableParams(NamedTuple):
+    """A fleet's tabulated paths: row `row[i]` of the padded 2-D (3-D for coef) tables is robot i's."""
+
+    closed: np.ndarray
+    length: np.ndarray
+    turn: np.ndarray
+    count: np.ndarray
+    row: np.ndarray
+    knots: np.ndarray
+    coef: np.ndarray
+    psi: np.ndarray
+    px: np.ndarray
+    py: np.ndarray
+
+
+# Gauss-Legendre nodes and weights on [-1, 1]: p(s) = p(knot) + int exp(i psiF) over at most one segment,
+# where psiF turns by a fraction of a radian (segments are short), is exact to round-off with 6 nodes.
+_GL6 = np.polynomial.legendre.leggauss(6)
+GL_X = tuple(float(x) for x in _GL6[0])
+GL_W = tuple(float(w) for w in _GL6[1])
+
+
+@law
+def table_frame(p: TableParams, s: np.ndarray) -> Frame:
+    rows = p.row
+    closed = p.closed > 0.5
+    k = xp.where(closed, xp.floor(s / p.length), 0.0 * s)
+    u = s - k * p.length
+    first = p.knots[rows, 0]
+    last = p.knots[rows, p.count - 1]
+    uc = xp.clamp(u, first, last)  # an open path goes on straight beyond its ends (where cc = gc = hc = 0)
+    n = xp.locate(p.knots, rows, uc, p.count)
+    t = uc - p.knots[rows, n]
+    a0, a1, a2 = p.coef[rows, n, 0], p.coef[rows, n, 1], p.coef[rows, n, 2]
+    a3, a4, a5 = p.coef[rows, n, 3], p.coef[rows, n, 4], p.coef[rows, n, 5]
+    cc = a0 + t * (a1 + t * (a2 + t * (a3 + t * (a4 + t * a5))))
+    gc = a1 + t * (2.0 * a2 + t * (3.0 * a3 + t * (4.0 * a4 + t * 5.0 * a5)))
+    hc = 2.0 * a2 + t * (6.0 * a3 + t * (12.0 * a4 + t * 20.0 * a5))
+    psi_n = p.psi[rows, n]
+    b1, b2, b3, b4, b5, b6 = a0, a1 / 2.0, a2 / 3.0, a3 / 4.0, a4 / 5.0, a5 / 6.0
+    psi = psi_n + t * (b1 + t * (b2 + t * (b3 + t * (b4 + t * (b5 + t * b6)))))
+    cx = 0.0 * t
+    cy = 0.0 * t
+    for j in range(6):
+        tj = 0.5 * t * (1.0 + GL_X[j])
+        pj = psi_n + tj * (b1 + tj * (b2 + tj * (b3 + tj * (b4 + tj * (b5 + tj * b6)))))
+        cx = cx + GL_W[j] * xp.cos(pj)
+        cy = cy + GL_W[j] * xp.sin(pj)
+    e = u - uc
+    px = p.px[rows, n] + 0.5 * t * cx + e * xp.cos(psi)
+    py = p.py[rows, n] + 0.5 * t * cy + e * xp.sin(psi)
+    return Frame(px, py, psi + k * p.turn, cc, gc, hc)
+
+
+class Tabulated:
+    """A path held as a `PathTable` (agent/splines.py builds them: waypoints, racetrack, lemniscate).
+
+    Subclasses are frozen dataclasses with their own fields and a `table` built at construction."""
+
+    kind = "table"
+    Params = TableParams
+    frame_many = staticmethod(table_frame)
+    table: PathTable
+
+
+def table_params(tables: Sequence[PathTable]) -> TableParams:
+    """The tables stacked into padded arrays (rows past a table's count repeat its last knot)."""
+    m = max(t.knots.size for t in tables)
+
+    def pad(a: np.ndarray) -> np.ndarray:
+        extra = m - a.shape[0]
+        return np.concatenate([a, np.repeat(a[-1:], extra, axis=0)]) if extra else a
+
+    return TableParams(np.array([float(t.closed) for t in tables]), np.array([t.length for t in tables]),
+                       np.array([t.turn for t in tables]), np.array([t.knots.size for t in tables], dtype=np.int64),
+                       np.arange(len(tables), dtype=np.int64),
+                       *(np.ascontiguousarray(np.stack([pad(getattr(t, f)) for t in tables]))
+                         for f in ("knots", "coef", "psi", "px", "py")))
+
+
+Path = Circle | Line | SineCurvature | Tabulated
+_KINDS = (Circle, Line, SineCurvature, Tabulated)
 
 
 def _param_fields(cls: type) -> list[str]:
     return [name for name in cls.Params._fields if name not in ("table", "row")]
 
 
-def scalar_params(path: Path) -> CircleParams | LineParams | SineCurvatureParams:
+def scalar_params(path: Path) -> CircleParams | LineParams | SineCurvatureParams | TableParams:
     """The parameters of one path as floats, for `frame_many` on a float s (one robot)."""
+    if isinstance(path, Tabulated):
+        t = path.table
+        return TableParams(float(t.closed), float(t.length), float(t.turn), int(t.knots.size), 0,
+                           t.knots[None, :], t.coef[None, :, :], t.psi[None, :], t.px[None, :], t.py[None, :])
     cls = type(path)
     values: list[object] = [float(getattr(path, name)) for name in _param_fields(cls)]
     if cls is SineCurvature:
         values += [path.table[None, :], 0]
     return cls.Params(*values)
+
+
+def _kind_of(path: Path) -> type:
+    return Tabulated if isinstance(path, Tabulated) else type(path)
 
 
 class PathOf:
@@ -228,7 +333,7 @@ class PathOf:
     def __init__(self, path: Path) -> None:
         self.path = path
         self._params = scalar_params(path)
-        self._frame_many = type(path).frame_many
+        self._frame_many = _kind_of(path).frame_many
 
     def frame(self, s: float) -> Frame:
         return self._frame_many(self._params, s)
@@ -242,12 +347,15 @@ class PathSet:
     def __init__(self, paths: Sequence[Path]) -> None:
         self.paths = tuple(paths)
         self.n = len(self.paths)
-        self.groups: list[tuple[type, np.ndarray | None, CircleParams | LineParams | SineCurvatureParams]] = []
+        self.groups: list[tuple[type, np.ndarray | None, tuple]] = []
         for cls in _KINDS:
-            idx = np.array([i for i, p in enumerate(self.paths) if type(p) is cls], dtype=np.int64)
+            idx = np.array([i for i, p in enumerate(self.paths) if _kind_of(p) is cls], dtype=np.int64)
             if idx.size == 0:
                 continue
             members = [self.paths[i] for i in idx]
+            if cls is Tabulated:
+                self.groups.append((cls, None if idx.size == self.n else idx, table_params([m.table for m in members])))
+                continue
             values: list[np.ndarray] = [np.array([getattr(m, name) for m in members], dtype=np.float64)
                                         for name in _param_fields(cls)]
             if cls is SineCurvature:

@@ -62,3 +62,27 @@ def index(x, upper: int):
 
 def stack(rows):
     return np.array(rows) if isinstance(rows[0], float) else np.stack(rows)
+
+
+def clamp(x, lo, hi):
+    """x limited to [lo, hi]."""
+    if isinstance(x, float):
+        return min(max(x, float(lo)), float(hi))
+    return np.minimum(np.maximum(x, lo), hi)
+
+
+def locate(knots, row, u, count):
+    """The segment n (0 <= n <= count - 2) with knots[row, n] <= u < knots[row, n + 1], for u inside
+    [knots[row, 0], knots[row, count - 1]]: a binary search along each row (the same answer as
+    np.searchsorted(..., side='right') - 1, clipped)."""
+    if isinstance(u, float):
+        n = int(np.searchsorted(knots[row, :count], u, side="right")) - 1
+        return min(max(n, 0), int(count) - 2)
+    lo = np.zeros(np.shape(u), dtype=np.int64)
+    hi = np.asarray(count, dtype=np.int64) - 1 + lo
+    for _ in range(int(knots.shape[1]).bit_length() + 1):
+        mid = (lo + hi) // 2
+        go = knots[row, mid] <= u
+        lo = np.where(go, mid, lo)
+        hi = np.where(go, hi, mid)
+    return lo
