@@ -28,12 +28,13 @@ if numba is None:  # pragma: no cover - numba is a dependency
 from agent.closedloop import Coordination, closed_loop  # noqa: E402
 from agent.coordination import coordination_state  # noqa: E402
 from agent.paths import (Circle, CircleParams, Line, LineParams, PathSet, SineCurvature,  # noqa: E402
-                         SineCurvatureParams, _TABLE_NODES, circle_frame, line_frame, sine_curvature_frame)
+                         SineCurvatureParams, Tabulated, TableParams, _TABLE_NODES, circle_frame, line_frame,
+                         sine_curvature_frame, table_frame)
 from agent.pathfollowing import Gains  # noqa: E402
 from agent.rk4 import rk4_combine, rk4_stage  # noqa: E402
 from agent.speed import outside_limits  # noqa: E402
 
-CIRCLE, LINE, SINE = 0, 1, 2
+CIRCLE, LINE, SINE, TABLE = 0, 1, 2, 3
 # rows of the recorded evaluation, in agent.closedloop.Evaluation's order after `deriv`
 RECORD_ROWS = ("x1", "y1", "psi1", "gamma", "u", "vd", "F", "N", "sdot", "V2")
 
@@ -61,11 +62,12 @@ njit = _jit
 class Fleet(NamedTuple):
     """Everything the kernel needs to know about the fleet, as arrays (one entry per robot)."""
 
-    kind: np.ndarray  # CIRCLE, LINE or SINE
+    kind: np.ndarray  # CIRCLE, LINE, SINE or TABLE
     slot: np.ndarray  # the robot's index in its kind's parameter arrays
     circles: CircleParams
     lines: LineParams
     sines: SineCurvatureParams
+    tables: TableParams
     indptr: np.ndarray  # the adjacency matrix, CSR
     indices: np.ndarray
     weights: np.ndarray
@@ -80,6 +82,10 @@ class Fleet(NamedTuple):
 
 
 def _empty(cls: type) -> tuple:
+    if cls is Tabulated:
+        i, f = np.empty(0, dtype=np.int64), np.empty(0)
+        return TableParams(f, f, f, i, i, np.empty((0, 2)), np.empty((0, 2, 6)), np.empty((0, 2)), np.empty((0, 2)),
+                           np.empty((0, 2)))
     values: list[np.ndarray] = [np.empty(0) for name in cls.Params._fields if name not in ("table", "row")]
     if cls is SineCurvature:
         values += [np.empty((0, _TABLE_NODES + 1), dtype=np.complex128), np.empty(0, dtype=np.int64)]
@@ -91,15 +97,15 @@ def fleet_arrays(paths: PathSet, adjacency, degree: np.ndarray, coord: Coordinat
     n = paths.n
     kind = np.empty(n, dtype=np.int64)
     slot = np.empty(n, dtype=np.int64)
-    groups = {Circle: _empty(Circle), Line: _empty(Line), SineCurvature: _empty(SineCurvature)}
+    groups = {c: _empty(c) for c in (Circle, Line, SineCurvature, Tabulated)}
     for cls, idx, params in paths.groups:
         members = np.arange(n) if idx is None else idx
-        kind[members] = {Circle: CIRCLE, Line: LINE, SineCurvature: SINE}[cls]
+        kind[members] = {Circle: CIRCLE, Line: LINE, SineCurvature: SINE, Tabulated: TABLE}[cls]
         slot[members] = np.arange(members.size)
         groups[cls] = params
     A = adjacency.tocsr()
     f64 = lambda a: np.ascontiguousarray(np.broadcast_to(np.asarray(a, dtype=np.float64), (n,)))  # noqa: E731
-    return Fleet(kind, slot, groups[Circle], groups[Line], groups[SineCurvature],
+    return Fleet(kind, slot, groups[Circle], groups[Line], groups[SineCurvature], groups[Tabulated],
                  A.indptr.astype(np.int64), A.indices.astype(np.int64), A.data.astype(np.float64), f64(degree),
                  f64(coord.lam), f64(coord.phi), float(coord.va_hat), float(coord.vb_hat),
                  Gains(*(float(g) for g in gains)), float(vmin), float(vmax))
@@ -108,7 +114,7 @@ def fleet_arrays(paths: PathSet, adjacency, degree: np.ndarray, coord: Coordinat
 # The parallel loop (a numba gufunc) takes only arrays and scalars, so the fleet travels flattened
 # (`flatten`), in the order of the arguments of `stage` after `dt`.
 def flatten(fl: Fleet) -> tuple:
-    return (fl.kind, fl.slot, *fl.circles, *fl.lines, *fl.sines, fl.indptr, fl.indices, fl.weights, fl.degree,
+    return (fl.kind, fl.slot, *fl.circles, *fl.lines, *fl.sines, *fl.tables, fl.indptr, fl.indices, fl.weights, fl.degree,
             fl.lam, fl.phi, fl.va_hat, fl.vb_hat, *fl.gains, fl.vmin, fl.vmax)
 
 
@@ -116,6 +122,7 @@ def flatten(fl: Fleet) -> tuple:
 def _stage(which, update, y, ys, K, g_in, g_out, rec, record, dt,
            kind, slot, cx, cy, radius, direction, start_angle, lx0, ly0, lheading,
            qx0, qy0, qheading, qc0, qamplitude, qperiod, qtable, qrow,
+           tclosed, tlength, tturn, tcount, trow, tknots, tcoef, tpsi, tpx, tpy,
            indptr, indices, weights, degree, lam, phi, va_hat, vb_hat, k0, eps, k1, k2, k3, k4, vmin, vmax):
     """RK4 stage `which` (0..3) for every robot: rates at ys (y for stage 0) with the neighbours' gamma
     g_in; then the next stage's state (or, after stage 3, the new y) and its gamma into g_out.
@@ -137,9 +144,12 @@ def _stage(which, update, y, ys, K, g_in, g_out, rec, record, dt,
             f = circle_frame(CircleParams(cx[j], cy[j], radius[j], direction[j], start_angle[j]), s)
         elif kind[i] == LINE:
             f = line_frame(LineParams(lx0[j], ly0[j], lheading[j]), s)
-        else:
+        elif kind[i] == SINE:
             f = sine_curvature_frame(SineCurvatureParams(qx0[j], qy0[j], qheading[j], qc0[j], qamplitude[j],
                                                          qperiod[j], qtable, qrow[j]), s)
+        else:
+            f = table_frame(TableParams(tclosed[j], tlength[j], tturn[j], tcount[j], trow[j], tknots, tcoef, tpsi,
+                                        tpx, tpy), s)
         coord = Coordination(lam[i], phi[i], va_hat, vb_hat)
         q = closed_loop(src[0, i], src[1, i], src[2, i], src[3, i], src[4, i], s, f, gains, coord, degree[i], nsum)
         K[which, 0, i] = q.dX

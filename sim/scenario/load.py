@@ -142,7 +142,8 @@ def parse_scenario(data: Any, name: str, base_dir: FsPath, errors: Errors, *, de
                 errors.add(rtab.field(rid), f"expected a table, got {describe(own)}")
                 continue
             merged_origins = {k: v for k, v in origins.items() if k not in own}
-            spec = _robot(Table(_merge(defaults_raw, own), rtab.field(rid), errors, merged_origins), rid, speed)
+            spec = _robot(Table(_merge(defaults_raw, own), rtab.field(rid), errors, merged_origins), rid, speed,
+                          base_dir)
             if spec is not None:
                 robots.append(spec)
     # the fault schedule (agent.faults), checked against the robots it names
@@ -159,11 +160,19 @@ def parse_scenario(data: Any, name: str, base_dir: FsPath, errors: Errors, *, de
                     faults=faults_raw if isinstance(faults_raw, dict) else {})
 
 
-def _robot(t: Table, rid: str, speed: tuple[float, float, float, float] | None) -> RobotSpec | None:
+def _robot(t: Table, rid: str, speed: tuple[float, float, float, float] | None,
+           base_dir: FsPath = FsPath(".")) -> RobotSpec | None:
     n = t.errors.count
-    lam = t.number("lambda", 1.0, positive=True)
+    lap = t.has("lambda") and t.data["lambda"] == "lap"
+    lam = 1.0 if lap else t.number("lambda", 1.0, positive=True)
+    if lap:
+        t.used.add("lambda")
     phi = t.number("phi", 0.0)
-    path = parse_path(t.table("path"))
+    path = parse_path(t.table("path"), base_dir)
+    if lap and path is not None:
+        lam = lap_lambda(path)
+        if not lam > 0:
+            t.errors.add(t.field("lambda"), "'lap' needs a closed waypoints, racetrack or lemniscate path")
     initial = _initial(t.table("initial", required=False))
     t.finish()
     if t.errors.count == n and speed is not None:
@@ -175,6 +184,16 @@ def _robot(t: Table, rid: str, speed: tuple[float, float, float, float] | None) 
     if t.errors.count > n or path is None:
         return None
     return RobotSpec(rid, path, lam, phi, initial)
+
+
+def lap_lambda(path: Any) -> float:
+    """lambda = 'lap': this path's length over the length of its base path (offset 0), so that robots on
+    offset curves of one closed path run their laps in the same time (docs/paths.md)."""
+    from agent.splines import Tabulated
+    if not isinstance(path, Tabulated) or not path.table.closed:
+        return math.nan
+    t = path.table
+    return t.length / (t.length + getattr(path, "offset_m", 0.0) * t.turn)
 
 
 def load_scenario(path: str | os.PathLike[str]) -> Scenario:
