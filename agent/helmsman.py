@@ -15,8 +15,19 @@ from agent.jit import law
 
 
 @law
-def lookahead(cc, gc, hc, sdot, sddot, k0, eps):
-    """Delta of eq. (4) and its first two time derivatives along the motion of the target."""
+def lookahead(cc, gc, hc, sdot, sddot, k0, eps, eta=0.0):
+    """Delta of eq. (4) and its first two time derivatives along the motion of the target.
+
+    eta = 0: the paper's Delta = k0 |cc| + eps (4), whose derivative jumps where cc changes sign.
+    eta > 0: the smooth form Delta = k0 sqrt(cc^2 + eta^2) + eps (a stated deviation, helmsman.delta =
+    "smooth"): C-infinity in cc, within k0 eta of (4), so Delta-dot and Delta-ddot are continuous."""
+    if eta > 0.0:
+        q = xp.sqrt(cc * cc + eta * eta)
+        Delta = k0 * q + eps  # smooth (4)
+        qdot = cc * gc * sdot / q
+        Delta_dot = k0 * qdot
+        Delta_ddot = k0 * ((gc * gc * sdot * sdot + cc * hc * sdot * sdot + cc * gc * sddot) - qdot * qdot) / q
+        return Delta, Delta_dot, Delta_ddot
     sign = xp.sign(cc)
     Delta = k0 * abs(cc) + eps  # (4)
     Delta_dot = k0 * sign * gc * sdot

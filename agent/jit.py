@@ -95,6 +95,7 @@ def _overload_xp(numba) -> None:
     unary(xp.cos, math.cos)
     unary(xp.sin, math.sin)
     unary(xp.tanh, math.tanh)
+    unary(xp.sqrt, math.sqrt)
 
     @overload(xp.arctan2)
     def _atan2(y, x):

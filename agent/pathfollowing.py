@@ -21,7 +21,8 @@ from agent.helmsman import lookahead, los_angle
 
 
 class Gains(NamedTuple):
-    """Gains of eqs. (4), (6), (8) and (12); k0, eps set the helmsman look-ahead Delta."""
+    """Gains of eqs. (4), (6), (8) and (12); k0, eps set the helmsman look-ahead Delta, and eta > 0
+    selects its smooth form k0 sqrt(cc^2 + eta^2) + eps (helmsman.delta = "smooth"; 0: the paper's)."""
 
     k0: float
     eps: float
@@ -29,6 +30,7 @@ class Gains(NamedTuple):
     k2: float
     k3: float
     k4: float
+    eta: float = 0.0
 
 
 class PathFollowing(NamedTuple):
@@ -68,7 +70,7 @@ def path_following(x1, y1, psi1, v, r, F, cc, gc, hc, g: Gains) -> PathFollowing
     ccdot = gc * sdot
     y1ddot = -(ccdot * sdot * x1 + cc * sddot * x1 + cc * sdot * x1dot) + F * sin_psi1 + v * cos_psi1 * psi1dot
 
-    Delta, Delta_dot, Delta_ddot = lookahead(cc, gc, hc, sdot, sddot, g.k0, g.eps)  # (4)
+    Delta, Delta_dot, Delta_ddot = lookahead(cc, gc, hc, sdot, sddot, g.k0, g.eps, g.eta)  # (4)
     delta, delta_dot, delta_ddot = los_angle(y1, y1dot, y1ddot, Delta, Delta_dot, Delta_ddot)  # (3)
 
     # (sin psi1 - sin delta)/(psi1 - delta) = cos(m) sinc(h), m = (psi1+delta)/2, h = (psi1-delta)/2

@@ -26,6 +26,10 @@ def sin(x):
     return math.sin(x) if isinstance(x, float) else np.sin(x)
 
 
+def sqrt(x):
+    return math.sqrt(x) if isinstance(x, float) else np.sqrt(x)
+
+
 def tanh(x):
     return math.tanh(x) if isinstance(x, float) else np.tanh(x)
 

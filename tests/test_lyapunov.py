@@ -139,29 +139,65 @@ def _one_robot(path: dict, initial: dict, duration: float = 10.0) -> dict:
     }
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "BUG (eq. 4 as implemented): Delta = k0 |cc| + eps is not differentiable where cc changes sign, and "
-    "helmsman.lookahead uses sign(cc) for d|cc|/dt, so Delta-dot (hence delta-dot, psi1dot_d and the yaw-rate "
-    "error e) jumps each time the target passes a zero of cc: V2 jumps up (by ~0.57 here, at t = 0.3 s).  "
-    "Any k0 > 0 on a path whose curvature changes sign (SineCurvature with |c0| < amplitude) breaks the "
-    "monotonicity of V2 claimed by (11) / Proposition 1."))
-def test_V2_nonincreasing_when_curvature_changes_sign():
-    sc = load_scenario_dict(_one_robot(
+def _sign_change(delta: dict | None) -> dict:
+    data = _one_robot(
         {"kind": "sine_curvature", "start": [0.0, 0.0], "c0_per_m": 0.1, "amplitude_per_m": 0.3, "period_m": 8.0},
-        {"x1": 5.0, "y1": 5.0, "psi1_rad": math.pi / 4, "v_mps": 2.0}))
+        {"x1": 5.0, "y1": 5.0, "psi1_rad": math.pi / 4, "v_mps": 2.0})
+    if delta is not None:
+        data["helmsman"] = delta
+    return data
+
+
+@pytest.mark.parametrize("eta", [0.05, 0.01, 0.2])
+def test_V2_nonincreasing_when_curvature_changes_sign_with_smooth_delta(eta):
+    """Was a strict xfail: Delta = k0 |cc| + eps (4) has a kink where cc changes sign, so Delta-dot, delta-dot,
+    psi1dot_d and e jumped there (V2 up by ~0.57 at t = 0.3 s).  The smooth form k0 sqrt(cc^2 + eta^2) + eps
+    (helmsman.delta = "smooth") has none: V2 decreases through every zero of cc."""
+    sc = load_scenario_dict(_sign_change({"delta": "smooth", "eta_per_m": eta}))
+    assert sc.gains.eta == eta
     ts = simulate(sc, record_every=1).timeseries
-    assert np.max(np.abs(ts["psi1"])) < 3.0  # not the heading-wrap problem below
+    cc = PathSet([sc.robots[0].path]).frame(ts["s"][:, 0]).cc
+    assert np.count_nonzero(np.diff(np.sign(cc))) >= 4  # the target crossed zeros of cc
+    assert_nonincreasing(ts["V2"])
+    assert ts["V2"][-1, 0] < 1e-6 * ts["V2"][0, 0]
+
+
+def test_paper_delta_still_jumps_where_curvature_changes_sign():
+    """The paper's form stays the default, defect included: V2 jumps up where cc changes sign."""
+    sc = load_scenario_dict(_sign_change(None))
+    assert sc.gains.eta == 0.0
+    ts = simulate(sc, record_every=1).timeseries
+    assert np.max(np.diff(ts["V2"][:, 0])) > 0.1
+
+
+@pytest.mark.parametrize("r0", [2.0, 4.0, 6.0])
+def test_V2_nonincreasing_through_heading_wrap(r0):
+    """Was a strict xfail: psi1 was wrapped to (-pi, pi], so when the heading error passed +-pi, z = psi1 - delta
+    jumped by 2 pi and V2 by ~49 (t = 0.04 s here).  psi1 is now continuous: the robot's heading error goes
+    to (r = 2, the case of the old xfail, whose RK4 stages crossed it) or past pi (r0 = 4, 6 turn it further at
+    first) and comes back to 0, not to 2 pi, with V2 decreasing."""
+    sc = load_scenario_dict(_one_robot({"kind": "line", "point": [0.0, 0.0], "heading_rad": 0.0},
+                                       {"x1": -4.0, "y1": -5.0, "psi1_rad": 3.1, "v_mps": 3.0, "r_radps": r0}))
+    ts = simulate(sc, record_every=1).timeseries
+    psi1 = ts["psi1"][:, 0]
+    assert psi1.max() > (math.pi if r0 > 2.0 else 3.14)  # at or past the old wrap point
+    assert abs(psi1[-1]) < 1e-6
     assert_nonincreasing(ts["V2"])
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "BUG (design): psi1 is wrapped to (-pi, pi] before z = psi1 - delta enters (6) and V2, so when the "
-    "heading error passes +-pi, z jumps by 2 pi and e jumps by 2 pi k2 (and the sin quotient changes): V2 "
-    "jumps up (by ~49 here, at t = 0.04 s, line path, x1 = -4, y1 = -5, psi1 = 3.1, v = 3, r = 2).  The "
-    "torque is discontinuous there and the Lyapunov argument of Proposition 1 (global) does not hold for "
-    "the wrapped law."))
-def test_V2_nonincreasing_through_heading_wrap():
+@pytest.mark.parametrize("turns", [0, 2, -3])
+@pytest.mark.parametrize("backwards", [math.pi - 0.05, -(math.pi - 0.05), math.pi])
+def test_robot_started_backwards_turns_the_short_way(turns, backwards):
+    """A pose facing (nearly) backwards, given with any number of whole turns: psi1 starts in (-pi, pi] and
+    goes to 0 without passing through +-pi again; V2 decreases."""
+    psi = backwards + 2.0 * math.pi * turns  # the line's heading is 0
     sc = load_scenario_dict(_one_robot({"kind": "line", "point": [0.0, 0.0], "heading_rad": 0.0},
-                                       {"x1": -4.0, "y1": -5.0, "psi1_rad": 3.1, "v_mps": 3.0, "r_radps": 2.0}))
+                                       {"s0": 0.0, "x": 1.0, "y": -2.0, "psi_rad": psi, "v_mps": 2.0}))
+    y0 = sc.initial_state()
+    assert -math.pi < y0[2, 0] <= math.pi
+    assert math.cos(y0[2, 0]) == pytest.approx(math.cos(psi), abs=1e-12)
     ts = simulate(sc, record_every=1).timeseries
+    psi1 = ts["psi1"][:, 0]
+    assert abs(psi1[-1]) < 1e-6
+    assert np.max(np.abs(psi1)) < math.pi + 0.5  # never a full extra turn
     assert_nonincreasing(ts["V2"])

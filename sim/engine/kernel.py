@@ -123,7 +123,7 @@ def _stage(which, update, y, ys, K, g_in, g_out, rec, record, dt,
            kind, slot, cx, cy, radius, direction, start_angle, lx0, ly0, lheading,
            qx0, qy0, qheading, qc0, qamplitude, qperiod, qtable, qrow,
            tclosed, tlength, tturn, tcount, trow, tknots, tcoef, tpsi, tpx, tpy,
-           indptr, indices, weights, degree, lam, phi, va_hat, vb_hat, k0, eps, k1, k2, k3, k4, vmin, vmax):
+           indptr, indices, weights, degree, lam, phi, va_hat, vb_hat, k0, eps, k1, k2, k3, k4, eta, vmin, vmax):
     """RK4 stage `which` (0..3) for every robot: rates at ys (y for stage 0) with the neighbours' gamma
     g_in; then the next stage's state (or, after stage 3, the new y) and its gamma into g_out.
     Stage 0 also counts vd outside [vmin, vmax] and, if `record`, writes the evaluation into rec.
@@ -132,7 +132,7 @@ def _stage(which, update, y, ys, K, g_in, g_out, rec, record, dt,
     function costs its reference count, an atomic operation, per robot."""
     n = y.shape[1]
     src = y if which == 0 else ys
-    gains = Gains(k0, eps, k1, k2, k3, k4)
+    gains = Gains(k0, eps, k1, k2, k3, k4, eta)
     bad = 0
     for i in prange(n):
         nsum = 0.0  # sum_j a_ij gamma_j, in the order scipy's A @ gamma sums

@@ -43,6 +43,23 @@ def _initial(t: Table) -> Initial:
     return Initial(s0, frame, a, b, c, v, r)
 
 
+DEFAULT_ETA_PER_M = 0.05  # helmsman.delta = "smooth": Delta = k0 sqrt(cc^2 + eta^2) + eps (docs/paths.md)
+
+
+def _helmsman(t: Table) -> float:
+    """The [helmsman] table: delta = "paper" (eq. 4, the default) or "smooth"; eta_per_m for smooth.
+    Returns eta (0 for the paper's form)."""
+    mode = t.string("delta", "paper", choices=("paper", "smooth"))
+    eta = 0.0
+    if mode == "smooth":
+        eta = t.number("eta_per_m", DEFAULT_ETA_PER_M, positive=True)
+    elif t.has("eta_per_m"):
+        t.used.add("eta_per_m")
+        t.errors.add(t.field("eta_per_m"), 'applies only with delta = "smooth"')
+    t.finish()
+    return eta
+
+
 def _merge(defaults: dict[str, Any], own: dict[str, Any]) -> dict[str, Any]:
     out = dict(defaults)
     out.update(own)
@@ -104,6 +121,7 @@ def parse_scenario(data: Any, name: str, base_dir: FsPath, errors: Errors, *, de
     g = top.table("gains")
     gains = Gains(*(g.number(k, positive=True) for k in ("k0", "epsilon", "k1", "k2", "k3", "k4")))
     g.finish()
+    gains = gains._replace(eta=_helmsman(top.table("helmsman", required=False)))
 
     defaults_raw = top.raw("robot_defaults", {})
     if not isinstance(defaults_raw, dict):
@@ -216,7 +234,7 @@ def load_scenario_dict(data: dict[str, Any], name: str = "<scenario>") -> Scenar
 
 
 SCENARIO_KEYS = ("name", "fleet", "seed", "duration_s", "dt_s", "record_rate_hz", "allow_disconnected", "topology",
-                 "speed", "gains", "robot_defaults")
+                 "speed", "gains", "helmsman", "robot_defaults")
 
 
 def is_scenario_data(data: dict[str, Any]) -> bool:

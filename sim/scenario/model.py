@@ -14,7 +14,7 @@ from typing import Any
 import numpy as np
 
 from agent.closedloop import Coordination
-from agent.frenet import pose_from_frenet
+from agent.frenet import initial_heading, pose_from_frenet
 from agent.pathfollowing import Gains
 from agent.paths import Path, PathSet
 from sim.scenario.paths import path_to_dict
@@ -105,7 +105,7 @@ class Scenario:
         X, Y, psi = pose_from_frenet(a, b, c, f)
         X = np.where(frenet, X, a)
         Y = np.where(frenet, Y, b)
-        psi = np.where(frenet, psi, c)
+        psi = initial_heading(np.where(frenet, psi, c), f.psiF)  # psi1 in (-pi, pi]: the short way
         return np.stack([X, Y, psi, np.array([i.v_mps for i in ini]), np.array([i.r_radps for i in ini]), s0])
 
     def replace(self, **changes: Any) -> "Scenario":
@@ -140,6 +140,7 @@ class Scenario:
                       "va_hat": self.speed.va_hat, "vb_hat": self.speed.vb_hat},
             "gains": {"k0": self.gains.k0, "epsilon": self.gains.eps, "k1": self.gains.k1, "k2": self.gains.k2,
                       "k3": self.gains.k3, "k4": self.gains.k4},
+            **({"helmsman": {"delta": "smooth", "eta_per_m": self.gains.eta}} if self.gains.eta > 0 else {}),
             "robots": {r.id: _robot_dict(r) for r in self.robots},
             **({"faults": self.faults} if self.faults else {}),
         }
