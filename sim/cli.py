@@ -44,6 +44,9 @@ def cmd_check(args: argparse.Namespace) -> int:
     if is_scenario_data(data):
         sc = load_scenario(args.file)
         print(f"{args.file}: ok: scenario {sc.name!r}, {len(sc.robots)} robots, {len(sc.topology.edges)} edges")
+        from sim.scenario.checks import scenario_warnings
+        for w in scenario_warnings(sc):
+            print(f"{args.file}: warning: {w}")
     else:
         top = load_topology(args.file)
         print(f"{args.file}: ok: topology, {len(top.robots)} robots, {len(top.edges)} edges")

@@ -59,6 +59,22 @@ def compute_metrics(ts: Timeseries, *, vmin: float, vmax: float, nominal_speed: 
         "vd_out_of_range_count": vd_out_of_range,
         "vd_min_mps": _num(float(np.nanmin(vd))),
         "vd_max_mps": _num(float(np.nanmax(vd))),
+        **speed_band(ts, vmin, vmax),
+    }
+
+
+def speed_band(ts: Timeseries, vmin: float, vmax: float) -> dict[str, Any]:
+    """The robots' own speed v against [vmin, vmax], which Proposition 1 assumes (v >= vmin > 0): the
+    recorded samples (robot x record) outside the band, the last time one was, and each robot's
+    minimum and maximum v."""
+    v = ts["v"]
+    out = outside_limits(v, vmin, vmax)
+    rows = np.nonzero(out.any(axis=1))[0]
+    return {
+        "v_out_of_range_samples": int(np.count_nonzero(out)),
+        "v_out_of_range_last_s": float(ts.t[rows[-1]]) if rows.size else None,
+        "v_min_mps": {r: _num(float(np.nanmin(v[:, i]))) for i, r in enumerate(ts.robots)},
+        "v_max_mps": {r: _num(float(np.nanmax(v[:, i]))) for i, r in enumerate(ts.robots)},
     }
 
 
