@@ -32,6 +32,7 @@ import numpy as np
 from agent.paths import GL_W, GL_X, PathOf, PathTable, Tabulated
 
 MAX_SEGMENT_M = 0.25  # the longest table segment: cc's interpolation error ~ (h/2)^6 / 720 * |cc^(6)|
+MAX_KNOTS = 200_000  # 50 km of path at MAX_SEGMENT_M: a longer path is refused, not tabulated
 RUN_OUT_M = 5.0  # an open path's curvature is brought smoothly to 0 over this length beyond each end
 _GL16 = np.polynomial.legendre.leggauss(16)
 
@@ -93,14 +94,30 @@ def build_table(nd: Nodes, closed: bool) -> PathTable:
     return PathTable(s - s0, coef, psi, px, py, bool(closed), float(s[-1] - s0), float(psi[-1] - psi[0]))
 
 
-def run_out(nd: Nodes, length_m: float = RUN_OUT_M) -> Nodes:
+def run_out(nd: Nodes, length_m: float = RUN_OUT_M, max_segment_m: float = MAX_SEGMENT_M) -> Nodes:
     """An open path with its curvature brought to 0 (with gc = hc = 0) over length_m beyond each end, so
-    that the straight lines the table continues with join it C2.  s = 0 stays at the path's start."""
-    s = np.concatenate([[nd.s[0] - length_m], nd.s, [nd.s[-1] + length_m]])
-    z = np.zeros(1)
-    cc, gc, hc = (np.concatenate([z, a, z]) for a in (nd.cc, nd.gc, nd.hc))
-    # integrate the run-in backwards to find where it starts
-    back = build_table(Nodes(s[:2] - s[0], cc[:2], gc[:2], hc[:2], 0.0, 0.0, 0.0), False)
+    that the straight lines the table continues with join it C2: each run is the quintic Hermite from the
+    end's (cc, gc, hc) to (0, 0, 0), cut into segments of at most max_segment_m (the same quintic, so that
+    the quadrature of p stays exact)."""
+    m = _segments(length_m, max_segment_m, 1)
+
+    def ramp(c: float, g: float, q: float, sign: float) -> tuple[np.ndarray, ...]:
+        # the quintic from (c, g, q) at x = 0 to (0, 0, 0) at x = sign * length_m, at its inner knots
+        co = hermite_coefficients(np.array([0.0, length_m]), np.array([c, 0.0]), np.array([sign * g, 0.0]),
+                                  np.array([q, 0.0]))[0]
+        x = np.linspace(0.0, length_m, m + 1)[1:]
+        k = sum(co[j] * x ** j for j in range(6))
+        dk = sum(j * co[j] * x ** (j - 1) for j in range(1, 6))
+        d2k = sum(j * (j - 1) * co[j] * x ** (j - 2) for j in range(2, 6))
+        return sign * x, k, sign * dk, d2k
+
+    xb, kb, gb, qb = ramp(nd.cc[0], nd.gc[0], nd.hc[0], -1.0)  # backwards from the start
+    xe, ke, ge, qe = ramp(nd.cc[-1], nd.gc[-1], nd.hc[-1], 1.0)
+    s = np.concatenate([nd.s[0] + xb[::-1], nd.s, nd.s[-1] + xe])
+    cc = np.concatenate([kb[::-1], nd.cc, ke])
+    gc = np.concatenate([gb[::-1], nd.gc, ge])
+    hc = np.concatenate([qb[::-1], nd.hc, qe])
+    back = build_table(Nodes(s[:m + 1] - s[0], cc[:m + 1], gc[:m + 1], hc[:m + 1], 0.0, 0.0, 0.0), False)
     # the run-in from pose (0, 0, 0) ends at (ex, ey) turned by back.turn: start it where it ends at the path's start
     psi0 = nd.psi0 - back.turn
     ex, ey = back.px[-1], back.py[-1]
@@ -138,15 +155,25 @@ def curvature_of(d: tuple[np.ndarray, ...]) -> tuple[np.ndarray, np.ndarray, np.
     return w, k, gc, hc
 
 
+def _segments(length: float, max_segment_m: float, least: int) -> int:
+    if not math.isfinite(length) or length / max_segment_m > MAX_KNOTS:
+        raise ValueError(f"the path is too long for {MAX_KNOTS} knots of at most {max_segment_m:g} m")
+    return max(least, int(math.ceil(length / max_segment_m)))
+
+
 def curve_nodes(derivs: Derivs, breaks: np.ndarray, max_segment_m: float = MAX_SEGMENT_M) -> Nodes:
     """Knots along r(u) for u over `breaks` (increasing; the curve is analytic between breaks): each span
     cut into equal steps of u, at most max_segment_m long, s by 16-node Gauss-Legendre of |r'|."""
     xg, wg = _GL16
     us: list[np.ndarray] = []
+    total = 0
     for a, b in zip(breaks[:-1], breaks[1:]):
         ug = 0.5 * (a + b) + 0.5 * (b - a) * xg
         length = 0.5 * (b - a) * float(np.sum(wg * curvature_of(derivs(ug))[0]))
-        m = max(2, int(math.ceil(length / max_segment_m)))
+        m = _segments(length, max_segment_m, 2)
+        total += m
+        if total > MAX_KNOTS:
+            raise ValueError(f"the path is too long for {MAX_KNOTS} knots of at most {max_segment_m:g} m")
         us.append(np.linspace(a, b, m + 1)[:-1])
     u = np.concatenate(us + [np.array([breaks[-1]])])
     lo, hi = u[:-1], u[1:]
@@ -215,7 +242,7 @@ def racetrack_nodes(straight_m: float, radius_m: float, transition_m: float,
         for length, piece in half:
             if length <= 0.0:
                 continue
-            m = max(1, int(math.ceil(length / max_segment_m)))
+            m = _segments(length, max_segment_m, 1)
             x = np.linspace(0.0, 1.0, m + 1)[1:]
             S = x ** 3 * (10.0 - 15.0 * x + 6.0 * x * x)
             dS = 30.0 * x * x * (1.0 - x) ** 2 / length

@@ -250,3 +250,206 @@ def test_sine_single_lobe_is_rejected():
     }
     with pytest.raises(InputError, match=r"^<scenario>: robots\.a\.path\.lobes: must be at least 2, got 1$"):
         load_scenario_dict(data)
+
+
+# -- the tabulated kinds (agent/splines.py): waypoints, racetrack, lemniscate, their offsets and placements --
+
+from agent.splines import Lemniscate, Racetrack, Waypoints  # noqa: E402
+
+ROUTE = ((0.0, 0.0), (15.0, -1.0), (30.0, 0.0), (42.0, 6.0), (45.0, 18.0), (36.0, 28.0), (22.0, 26.0),
+         (12.0, 32.0), (0.0, 30.0), (-9.0, 20.0), (-7.0, 9.0))
+TABLE_PATHS = {
+    "waypoints-closed": Waypoints(ROUTE),
+    "waypoints-open": Waypoints(ROUTE, closed=False),
+    "waypoints-smoothed": Waypoints(ROUTE, smoothing_m2=0.5),
+    "waypoints-offset-left": Waypoints(ROUTE, offset_m=4.5),
+    "waypoints-offset-right-open": Waypoints(ROUTE, closed=False, offset_m=-2.0),
+    "racetrack": Racetrack(30.0, 10.0, 6.0),
+    "racetrack-cw-placed": Racetrack(20.0, 6.0, 4.0, -1, 0.0, (3.0, -7.0), 2.2),
+    "racetrack-offset": Racetrack(30.0, 10.0, 6.0, offset_m=-3.0, origin=(5.0, 5.0), rotation_rad=0.7),
+    "racetrack-short-transition": Racetrack(10.0, 5.0, 2.0),
+    "lemniscate": Lemniscate(15.0),
+    "lemniscate-offset-placed": Lemniscate(15.0, offset_m=1.0, origin=(-4.0, 2.0), rotation_rad=-1.0),
+}
+
+
+def _away_from_knots(path, s: np.ndarray, margin: float) -> np.ndarray:
+    """The s where hc may be differenced: hc is continuous, but its own derivative jumps at the knots."""
+    t = path.table
+    u = np.mod(s, t.length) if t.closed else s
+    k = t.knots
+    i = np.clip(np.searchsorted(k, u), 1, k.size - 1)
+    return s[np.minimum(np.abs(u - k[i - 1]), np.abs(k[i] - u)) > margin]
+
+
+def _table_range(path) -> np.ndarray:
+    t = path.table
+    lo, hi = (-t.length, 2.5 * t.length) if t.closed else (t.knots[0] - 10.0, t.knots[-1] + 10.0)
+    return np.linspace(lo, hi, 4001) + 0.0123
+
+
+@pytest.mark.parametrize("name", list(TABLE_PATHS))
+def test_table_arc_length_and_tangent(name):
+    """|p'(s)| = 1 to 1e-9 and the tangent of p is psiF, everywhere (beyond an open path's ends, too)."""
+    path = TABLE_PATHS[name]
+    ps = PathSet([path])
+    s, h = _table_range(path), 1e-3  # fourth-order differences: p's third derivative reaches 1.4 per m^2
+    f = ps.frame(s)
+    dx, dy = d4(ps, "px", s, h), d4(ps, "py", s, h)
+    np.testing.assert_allclose(np.hypot(dx, dy), 1.0, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(wrapped(np.arctan2(dy, dx) - f.psiF), 0.0, rtol=0, atol=1e-8)
+
+
+@pytest.mark.parametrize("name", list(TABLE_PATHS))
+def test_table_curvature_chain(name):
+    """cc = dpsiF/ds, gc = dcc/ds and hc = dgc/ds wherever the stencil avoids a knot (cc is C2 there, not C3:
+    a stencil across a knot sees the jump of dhc/ds; continuity at the knots is tested below)."""
+    path = TABLE_PATHS[name]
+    ps = PathSet([path])
+    s, h = _table_range(path), 1e-3
+    away = _away_from_knots(path, s, 2.5 * h)
+    assert away.size > 0.8 * s.size
+    g = ps.frame(away)
+    np.testing.assert_allclose(d4(ps, "psiF", away, h), g.cc, rtol=0, atol=1e-10)
+    np.testing.assert_allclose(d4(ps, "cc", away, h), g.gc, rtol=0, atol=1e-10)
+    np.testing.assert_allclose(d4(ps, "gc", away, h), g.hc, rtol=0, atol=1e-9)
+
+
+@pytest.mark.parametrize("name", list(TABLE_PATHS))
+def test_table_continuous_at_knots_and_seams(name):
+    """p, psiF, cc, gc and hc have no jump at any knot, nor at a closed path's seam s = k L (C2 curvature)."""
+    path = TABLE_PATHS[name]
+    t = path.table
+    ps = PathSet([path])
+    knots = t.knots[1:-1]
+    if t.closed:
+        knots = np.concatenate([knots, t.length * np.array([-1.0, 0.0, 1.0, 2.0])])
+    eps = 1e-9
+    a, b = ps.frame(knots - eps), ps.frame(knots + eps)
+    for name_, atol in (("px", 1e-8), ("py", 1e-8), ("psiF", 1e-8), ("cc", 1e-8), ("gc", 1e-8), ("hc", 1e-7)):
+        np.testing.assert_allclose(getattr(b, name_), getattr(a, name_), rtol=0, atol=atol, err_msg=name_)
+
+
+def _nearest_s(ps: PathSet, x: float, y: float, s0: float) -> float:
+    """Newton on (p(s) - q) . t(s) = 0 from s0: the foot of the perpendicular from q on the path."""
+    s = s0
+    for _ in range(30):
+        f = ps.frame(np.array([s]))
+        dx, dy = f.px[0] - x, f.py[0] - y
+        c, sn = math.cos(f.psiF[0]), math.sin(f.psiF[0])
+        g = dx * c + dy * sn
+        dg = 1.0 + f.cc[0] * (dx * sn - dy * c)
+        s -= g / dg
+    return s
+
+
+@pytest.mark.parametrize("closed", [True, False])
+def test_waypoint_spline_passes_through_the_points(closed):
+    path = Waypoints(ROUTE, closed=closed)
+    ps = PathSet([path])
+    t = path.table
+    f0 = ps.frame(np.array([0.0]))
+    assert (f0.px[0], f0.py[0]) == pytest.approx(ROUTE[0], abs=1e-9)
+    grid = np.linspace(0.0, t.length if closed else t.knots[-1], 20001)
+    g = ps.frame(grid)
+    for x, y in ROUTE:
+        s0 = grid[np.argmin(np.hypot(g.px - x, g.py - y))]
+        s = _nearest_s(ps, x, y, s0)
+        f = ps.frame(np.array([s]))
+        assert math.hypot(f.px[0] - x, f.py[0] - y) < 1e-7
+
+
+def test_smoothing_spline_stays_near_the_points():
+    path = Waypoints(ROUTE, smoothing_m2=0.5)
+    g = PathSet([path]).frame(np.linspace(0.0, path.table.length, 20001))
+    d = [np.min(np.hypot(g.px - x, g.py - y)) for x, y in ROUTE]
+    assert max(d) < 3.0 and max(d) > 1e-3  # near, not through
+
+
+@pytest.mark.parametrize("base,offset", [(Waypoints(ROUTE), 4.5), (Waypoints(ROUTE), -3.0),
+                                         (Racetrack(30.0, 10.0, 6.0), 3.0), (Lemniscate(15.0), -1.0)])
+def test_offset_curve_is_at_distance_d(base, offset):
+    """The offset path's point is the base point moved d along the base's left normal, at the same tangent,
+    and a closed offset's lap is L - d * (turning of the lap)."""
+    kwargs = {k: getattr(base, k) for k in base.__dataclass_fields__ if k not in ("table", "offset_m")}
+    off = type(base)(**kwargs, offset_m=offset)
+    pb, po = PathSet([base]), PathSet([off])
+    s = np.linspace(0.0, base.table.length, 997)
+    fb = pb.frame(s)
+    sigma = s - offset * (fb.psiF - fb.psiF[0])  # the offset's arc length at base s
+    fo = po.frame(sigma)
+    np.testing.assert_allclose(fo.px, fb.px - offset * np.sin(fb.psiF), rtol=0, atol=1e-7)
+    np.testing.assert_allclose(fo.py, fb.py + offset * np.cos(fb.psiF), rtol=0, atol=1e-7)
+    np.testing.assert_allclose(fo.psiF, fb.psiF, rtol=0, atol=1e-8)
+    np.testing.assert_allclose(fo.cc, fb.cc / (1 - offset * fb.cc), rtol=0, atol=1e-8)
+    assert off.table.length == pytest.approx(base.table.length - offset * base.table.turn, abs=1e-9)
+
+
+def test_racetrack_geometry():
+    S, R, T = 30.0, 10.0, 6.0
+    rt = Racetrack(S, R, T)
+    t = rt.table
+    assert t.length == pytest.approx(2 * S + 2 * math.pi * R + 2 * T, abs=1e-12)
+    assert t.turn == pytest.approx(TWO_PI, abs=1e-12)
+    ps = PathSet([rt])
+    # straights (curvature exactly 0) and arcs (exactly 1/R) where the profile says so
+    f = ps.frame(np.linspace(-0.5 * S + 0.01, 0.5 * S - 0.01, 101))
+    np.testing.assert_array_equal(f.cc, 0.0)
+    np.testing.assert_allclose(f.py, f.py[0], rtol=0, atol=1e-12)  # a straight line
+    arc = ps.frame(0.5 * S + T + np.linspace(0.01, math.pi * R - T - 0.01, 101))
+    np.testing.assert_allclose(arc.cc, 1 / R, rtol=0, atol=1e-12)
+    centre_x, centre_y = arc.px - R * np.sin(arc.psiF), arc.py + R * np.cos(arc.psiF)  # p + R n
+    np.testing.assert_allclose(centre_x, centre_x[0], rtol=0, atol=1e-9)
+    np.testing.assert_allclose(centre_y, centre_y[0], rtol=0, atol=1e-9)
+    # centrally symmetric about the origin, closed
+    a, b = ps.frame(np.linspace(0, t.length / 2, 51)), ps.frame(np.linspace(0, t.length / 2, 51) + t.length / 2)
+    np.testing.assert_allclose(a.px, -b.px, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(a.py, -b.py, rtol=0, atol=1e-9)
+    assert 0.0 <= PathSet([rt]).frame(np.linspace(0, t.length, 5001)).cc.min()
+    cw = PathSet([Racetrack(S, R, T, -1)]).frame(np.linspace(0, t.length, 101))
+    assert cw.cc.max() <= 0.0 and cw.cc.min() == pytest.approx(-1 / R)
+
+
+def test_lemniscate_is_gerono():
+    a = 15.0
+    lem = Lemniscate(a)
+    t = lem.table
+    f = PathSet([lem]).frame(np.linspace(0.0, t.length, 3001))
+    np.testing.assert_allclose(f.py ** 2, f.px ** 2 * (1 - f.px ** 2 / a ** 2), rtol=0, atol=1e-7)
+    assert f.px.max() == pytest.approx(a, abs=1e-3) and f.py.max() == pytest.approx(a / 2, abs=1e-3)
+    assert t.turn == pytest.approx(0.0, abs=1e-9)  # a figure-eight's tangent does not turn over a lap
+    assert f.cc.min() < -0.3 and f.cc.max() > 0.3  # the curvature changes sign
+    assert (f.px[0], f.py[0], f.psiF[0]) == pytest.approx((0.0, 0.0, math.pi / 4), abs=1e-12)
+
+
+@pytest.mark.parametrize("name", ["racetrack", "lemniscate", "waypoints-closed"])
+def test_placement_is_a_rigid_motion(name):
+    base = TABLE_PATHS[name]
+    kwargs = {k: getattr(base, k) for k in base.__dataclass_fields__ if k not in ("table", "origin", "rotation_rad")}
+    moved = type(base)(**kwargs, origin=(7.0, -3.0), rotation_rad=1.1)
+    s = np.linspace(-20.0, 80.0, 301)
+    a, b = PathSet([base]).frame(s), PathSet([moved]).frame(s)
+    c, sn = math.cos(1.1), math.sin(1.1)
+    np.testing.assert_allclose(b.px, 7.0 + c * a.px - sn * a.py, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(b.py, -3.0 + sn * a.px + c * a.py, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(b.psiF, a.psiF + 1.1, rtol=0, atol=1e-12)
+    for fld in ("cc", "gc", "hc"):
+        np.testing.assert_array_equal(getattr(b, fld), getattr(a, fld))
+
+
+def test_mixed_pathset_with_tables_matches_single_paths():
+    """Tables of different lengths share one padded group; each robot still gets exactly its own path,
+    and the float evaluation of one robot (the robot process) gives the same numbers."""
+    from agent.paths import PathOf
+    paths = [TABLE_PATHS["racetrack"], PATHS["circle-cw"], TABLE_PATHS["waypoints-open"], TABLE_PATHS["lemniscate"],
+             PATHS["sine-c0"], TABLE_PATHS["waypoints-offset-left"]]
+    ps = PathSet(paths)
+    s = np.array([500.3, -3.0, 170.0, -12.0, 4.0, 33.3])
+    f = ps.frame(s)
+    for i, p in enumerate(paths):
+        g = PathSet([p]).frame(s[i:i + 1])
+        h = PathOf(p).frame(float(s[i]))
+        for fld in f._fields:
+            assert getattr(f, fld)[i] == getattr(g, fld)[0], (i, fld)
+            if not isinstance(p, SineCurvature):  # (its float path uses cmath, an ulp from numpy's exp)
+                assert getattr(h, fld) == getattr(g, fld)[0], (i, fld)

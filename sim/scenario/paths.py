@@ -148,7 +148,7 @@ def _tabulated(t: Table, kind: str, base_dir: FsPath) -> Path | None:
     elif kind == "racetrack":
         straight = t.number("straight_m", positive=True)
         radius = t.number("radius_m", positive=True)
-        transition = t.number("transition_m", nonnegative=True)
+        transition = t.number("transition_m", positive=True)  # no transition: the curvature would jump
         direction = t.string("direction", "ccw", choices=("ccw", "cw"))
         if radius > 0 and transition >= 0:
             t.check("transition_m", transition < math.pi * radius,
