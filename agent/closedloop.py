@@ -83,12 +83,17 @@ def closed_loop(Xq, Yq, psiB, v, r, s, f: Frame, gains: Gains, coord: Coordinati
     x1, y1, psi1 = frenet_errors(Xq, Yq, psiB, f)
     gamma = coordination_state(s, coord.lam, coord.phi)
     u = disagreement(gamma, degree, neighbour_sum)
-    vd = desired_speed(u, coord.lam, coord.va_hat, coord.vb_hat)  # (13)
+    # On an offset lane s is the base path's arc length and the target moves J = dsigma/ds times faster
+    # along its own path: (13) sets ds/dt, so the speed wanted along the lane is J times it (J = 1 else).
+    vd_s = desired_speed(u, coord.lam, coord.va_hat, coord.vb_hat)  # (13)
+    vd = f.J * vd_s
     sdot_law = target_speed(x1, psi1, v, gains.k1)  # (6), needed by vd-dot before the torque
-    vd_dot = desired_speed_rate(u, sdot_law / coord.lam, degree, coord.lam, coord.va_hat, coord.vb_hat)
+    s_rate = sdot_law / f.J
+    vd_dot = f.J * desired_speed_rate(u, s_rate / coord.lam, degree, coord.lam, coord.va_hat, coord.vb_hat) \
+        + f.dJ * s_rate * vd_s
     F = speed_force(v, vd, vd_dot, gains.k4)  # (12)
     pf = path_following(x1, y1, psi1, v, r, F, f.cc, f.gc, f.hc, gains)  # (6), (9)
-    return Laws(v * xp.cos(psiB), v * xp.sin(psiB), r, F, pf.N, pf.sdot,  # (2)
+    return Laws(v * xp.cos(psiB), v * xp.sin(psiB), r, F, pf.N, pf.sdot / f.J,  # (2)
                 x1, y1, psi1, gamma, u, vd, F, pf.N, pf.sdot, pf.V2)
 
 

@@ -24,7 +24,12 @@ from agent.jit import law
 
 
 class Frame(NamedTuple):
-    """Geometry of the virtual target P at s (arrays, one entry per robot)."""
+    """Geometry of the virtual target P at s (arrays, one entry per robot).
+
+    cc, gc, hc are derivatives along the path's own arc length sigma.  J = dsigma/ds is 1 for every
+    path parameterised by its own arc length; an offset curve (offset_m) is parameterised by its base
+    path's arc length s instead, so that robots on offset lanes are abreast when their s are equal
+    (docs/paths.md), and there J = 1 - d cc_base(s), dJ = dJ/ds."""
 
     px: np.ndarray
     py: np.ndarray
@@ -32,6 +37,8 @@ class Frame(NamedTuple):
     cc: np.ndarray
     gc: np.ndarray
     hc: np.ndarray
+    J: np.ndarray
+    dJ: np.ndarray
 
 
 class CircleParams(NamedTuple):
@@ -72,7 +79,7 @@ def circle_frame(p: CircleParams, s: np.ndarray) -> Frame:
     psiF = theta + d * (0.5 * math.pi)
     zero = 0.0 * s
     cc = d / p.radius + zero
-    return Frame(px, py, psiF, cc, zero, zero)
+    return Frame(px, py, psiF, cc, zero, zero, 1.0 + zero, zero)
 
 
 @law
@@ -81,7 +88,7 @@ def line_frame(p: LineParams, s: np.ndarray) -> Frame:
     px = p.x0 + s * xp.cos(h)
     py = p.y0 + s * xp.sin(h)
     zero = 0.0 * s
-    return Frame(px, py, h + zero, zero, zero, zero)
+    return Frame(px, py, h + zero, zero, zero, zero, 1.0 + zero, zero)
 
 
 @dataclass(frozen=True)
@@ -158,7 +165,8 @@ def sine_curvature_frame(p: SineCurvatureParams, s: np.ndarray) -> Frame:
     cc = c0 + a * sin_ws
     gc = a * w * cos_ws
     hc = -a * w * w * sin_ws
-    return Frame(p.x0 + z.real, p.y0 + z.imag, psiF, cc, gc, hc)
+    zero = 0.0 * s
+    return Frame(p.x0 + z.real, p.y0 + z.imag, psiF, cc, gc, hc, 1.0 + zero, zero)
 
 
 @dataclass(frozen=True)
@@ -210,7 +218,8 @@ class PathTable(NamedTuple):
     is the quintic cc(s) = sum_j coef[n, j] t^j, t = s - knots[n] (so cc, gc and hc are continuous: each
     segment is the quintic Hermite interpolant of cc, gc, hc at its ends); psi[n] and (px[n], py[n]) are
     psiF and p at knots[n], the integrals of cc and of exp(i psiF) from the first knot.  `turn` is
-    psiF(end) - psiF(start); a closed path repeats with period `length` (knots[0] = 0)."""
+    psiF(end) - psiF(start); a closed path repeats with period `length` (knots[0] = 0).  With `offset` d,
+    the path is the offset curve p + d n of the table, at the table's s (Frame.J)."""
 
     knots: np.ndarray
     coef: np.ndarray
@@ -220,6 +229,7 @@ class PathTable(NamedTuple):
     closed: bool
     length: float
     turn: float
+    offset: float = 0.0  # d: the path is the curve d to the left of this table, parameterised by its s
 
 
 class TableParams(NamedTuple):
@@ -228,6 +238,7 @@ class TableParams(NamedTuple):
     closed: np.ndarray
     length: np.ndarray
     turn: np.ndarray
+    offset: np.ndarray
     count: np.ndarray
     row: np.ndarray
     knots: np.ndarray
@@ -271,9 +282,16 @@ def table_frame(p: TableParams, s: np.ndarray) -> Frame:
         cx = cx + GL_W[j] * xp.cos(pj)
         cy = cy + GL_W[j] * xp.sin(pj)
     e = u - uc
-    px = p.px[rows, n] + 0.5 * t * cx + e * xp.cos(psi)
-    py = p.py[rows, n] + 0.5 * t * cy + e * xp.sin(psi)
-    return Frame(px, py, psi + k * p.turn, cc, gc, hc)
+    cos_psi, sin_psi = xp.cos(psi), xp.sin(psi)
+    px = p.px[rows, n] + 0.5 * t * cx + e * cos_psi
+    py = p.py[rows, n] + 0.5 * t * cy + e * sin_psi
+    # the offset curve q = p + d n at base arc length s: own arc length sigma with dsigma/ds = J = 1 - d cc,
+    # curvature cc/J, dcc_q/dsigma = gc/J^3, d2cc_q/dsigma2 = hc/J^4 + 3 d gc^2/J^5 (d = 0: the base itself)
+    d = p.offset
+    J = 1.0 - d * cc
+    J2 = J * J
+    return Frame(px - d * sin_psi, py + d * cos_psi, psi + k * p.turn, cc / J, gc / (J2 * J),
+                 hc / (J2 * J2) + 3.0 * d * gc * gc / (J2 * J2 * J), J, -d * gc)
 
 
 class Tabulated:
@@ -296,7 +314,8 @@ def table_params(tables: Sequence[PathTable]) -> TableParams:
         return np.concatenate([a, np.repeat(a[-1:], extra, axis=0)]) if extra else a
 
     return TableParams(np.array([float(t.closed) for t in tables]), np.array([t.length for t in tables]),
-                       np.array([t.turn for t in tables]), np.array([t.knots.size for t in tables], dtype=np.int64),
+                       np.array([t.turn for t in tables]), np.array([t.offset for t in tables]),
+                       np.array([t.knots.size for t in tables], dtype=np.int64),
                        np.arange(len(tables), dtype=np.int64),
                        *(np.ascontiguousarray(np.stack([pad(getattr(t, f)) for t in tables]))
                          for f in ("knots", "coef", "psi", "px", "py")))
@@ -314,7 +333,7 @@ def scalar_params(path: Path) -> CircleParams | LineParams | SineCurvatureParams
     """The parameters of one path as floats, for `frame_many` on a float s (one robot)."""
     if isinstance(path, Tabulated):
         t = path.table
-        return TableParams(float(t.closed), float(t.length), float(t.turn), int(t.knots.size), 0,
+        return TableParams(float(t.closed), float(t.length), float(t.turn), float(t.offset), int(t.knots.size), 0,
                            t.knots[None, :], t.coef[None, :, :], t.psi[None, :], t.px[None, :], t.py[None, :])
     cls = type(path)
     values: list[object] = [float(getattr(path, name)) for name in _param_fields(cls)]

@@ -16,8 +16,10 @@ Construction:
     most `MAX_SEGMENT_M`, with s from Gauss-Legendre quadrature of |r'(u)|;
   * a racetrack is intrinsic: cc(s) is 0 on the straights, 1/R on the arcs, and a quintic smootherstep
     between (zero gc and hc at both ends), which the quintic Hermite segments reproduce exactly;
-  * an offset curve at distance d to the left of a table (`offset_nodes`) has curvature cc/(1 - d cc) at
-    the base point, and its arc length is sigma = s - d (psiF(s) - psiF(0)).
+  * an offset curve at distance d to the left of a path is not tabulated again: `table_frame` moves the
+    base point by d along the normal and gives the offset's curvature cc/(1 - d cc) and its derivatives
+    along its own arc length, at the BASE path's s (Frame.J = dsigma/ds = 1 - d cc): robots on offset
+    lanes with equal s are abreast, exactly, through every curve.
 The waypoint spline uses scipy.interpolate (splprep, degree 5), imported only when one is built.
 """
 
@@ -275,25 +277,45 @@ def table_nodes(t: PathTable) -> Nodes:
     return Nodes(t.knots.copy(), cc, gc, hc, float(t.psi[0]), float(t.px[0]), float(t.py[0]))
 
 
-def offset_nodes(t: PathTable, d: float) -> Nodes:
-    """The offset curve q = p + d n (n the left normal) of a table: at the base knot s_n its arc length is
-    sigma_n = s_n - d (psi_n - psi_0) and its curvature cc/(1 - d cc); with J = 1 - d cc = dsigma/ds,
-    dcc_q/dsigma = gc / J^3 and d2cc_q/dsigma2 = hc / J^4 + 3 d gc^2 / J^5."""
-    nd = table_nodes(t)
-    J = 1.0 - d * nd.cc
-    if np.any(J <= 1e-3):
-        i = int(np.argmin(J))
-        raise ValueError(f"offset {d:g} m is beyond the radius of curvature {1.0 / abs(nd.cc[i]):.3g} m at "
-                         f"s = {nd.s[i]:.4g} m")
-    sigma = nd.s - d * (t.psi - t.psi[0])
-    return Nodes(sigma, nd.cc / J, nd.gc / J ** 3, nd.hc / J ** 4 + 3.0 * d * nd.gc ** 2 / J ** 5, nd.psi0,
-                 nd.x0 - d * math.sin(nd.psi0), nd.y0 + d * math.cos(nd.psi0))
-
-
 def placed(t: PathTable, x: float, y: float, rotation_rad: float) -> PathTable:
     """The table rotated by rotation_rad about the origin, then moved by (x, y)."""
     c, s = math.cos(rotation_rad), math.sin(rotation_rad)
     return t._replace(psi=t.psi + rotation_rad, px=x + c * t.px - s * t.py, py=y + s * t.px + c * t.py)
+
+
+def check_offset(t: PathTable, d: float) -> None:
+    """An offset d must stay inside every radius of curvature: J = 1 - d cc > 0 along the whole table."""
+    if d == 0.0:
+        return
+    nd = table_nodes(t)
+    cc = np.concatenate([nd.cc, _between_knots(t)])
+    J = 1.0 - d * cc
+    if np.any(J <= MIN_J):
+        i = int(np.argmin(J))
+        s = np.concatenate([nd.s, 0.5 * (nd.s[:-1] + nd.s[1:])])[i]
+        raise ValueError(f"offset {d:g} m is beyond the radius of curvature {1.0 / abs(cc[i]):.3g} m at "
+                         f"s = {s:.4g} m")
+
+
+def _between_knots(t: PathTable) -> np.ndarray:
+    """cc at the middle of every segment (with the knots, enough to bound J = 1 - d cc)."""
+    h = 0.5 * np.diff(t.knots)
+    a = t.coef[:-1]
+    return sum(a[:, j] * h ** j for j in range(6))
+
+
+MIN_J = 0.2  # an offset lane may be at most 80 % of the way to the centre of curvature
+
+
+def lane_scale_range(path) -> tuple[float, float]:
+    """(min, max) of J = 1 - d cc along a path (at its knots and mid-segments); (1, 1) without an offset."""
+    d = getattr(path, "offset_m", 0.0)
+    if not isinstance(path, Tabulated) or d == 0.0:
+        return 1.0, 1.0
+    t = path.table
+    cc = np.concatenate([table_nodes(t).cc, _between_knots(t)])
+    J = 1.0 - d * cc
+    return float(J.min()), float(J.max())
 
 
 def _finish(nd: Nodes, closed: bool, offset_m: float, origin: tuple[float, float], rotation_rad: float,
@@ -309,16 +331,8 @@ def _finish(nd: Nodes, closed: bool, offset_m: float, origin: tuple[float, float
         mid = PathOf(_Bare(table)).frame(0.5 * table.length)
         cx, cy = 0.5 * (table.px[0] + mid.px), 0.5 * (table.py[0] + mid.py)
         table = table._replace(px=table.px - cx, py=table.py - cy)
-    if offset_m != 0.0:
-        base = table
-        onodes = offset_nodes(base, offset_m)
-        if closed:
-            table = build_table(onodes, True)
-        else:
-            table = build_table(onodes, False)
-            zero = float(np.interp(0.0, base.knots, onodes.s))
-            table = table_start(table, zero - onodes.s[0])
-    return placed(table, origin[0], origin[1], rotation_rad)
+    check_offset(table, offset_m)
+    return placed(table, origin[0], origin[1], rotation_rad)._replace(offset=float(offset_m))
 
 
 @dataclass(frozen=True)

@@ -45,6 +45,7 @@ def test_shape(run):
         assert len(sc.robots) == 4
         assert sorted(r.path.offset_m for r in sc.robots) == [-4.5, -1.5, 1.5, 4.5]
         assert len({r.path.points for r in sc.robots}) == 1  # one base path
+        assert all(r.lam == 1.0 and r.phi == 0.0 for r in sc.robots)  # abreast: equal base arc length s
 
 
 def test_converges_by_90_s(run):
@@ -57,8 +58,30 @@ def test_converges_by_90_s(run):
     # and it started far from it
     assert spread(ts)[0] > 1.0 and np.abs(ts["y1"][0]).max() > 1.0
     m = scenario_metrics(sc, ts, res.vd_out_of_range)
-    assert m["vd_out_of_range_count"] == 0
+    assert m["vd_out_of_range_count"] == 0 and m["v_out_of_range_samples"] == 0
     assert m["final_speed_error_max_mps"] < 1e-3
+
+
+def test_offset_lanes_stay_abreast_through_the_curves():
+    """Once synchronised, the four lanes' targets are on one normal of the route (equal s), and the robots
+    with them: every robot within 1e-3 m of the point at distance d from the same base point."""
+    sc = scenario("offset_convoy")
+    res = simulate(sc, record_every=10, accelerate=True)
+    ts = res.timeseries
+    late = ts.t >= 90.0
+    s = ts["s"][late]
+    assert (s.max(axis=1) - s.min(axis=1)).max() < 1e-3
+    from agent.splines import Waypoints
+    base = Waypoints(sc.robots[0].path.points)
+    from agent.paths import PathSet
+    for i, r in enumerate(sc.robots):
+        f = PathSet([base]).frame(s[:, 0])
+        d = r.path.offset_m
+        gap = np.hypot(ts["x"][late, i] - (f.px - d * np.sin(f.psiF)), ts["y"][late, i] - (f.py + d * np.cos(f.psiF)))
+        assert gap.max() < 1e-3, (r.id, gap.max())
+    # and the lanes' speeds differ through the curves, as J = 1 - d cc says
+    v = ts["v"][late]
+    assert (v.max(axis=1) - v.min(axis=1)).max() > 1.0
 
 
 def test_V2_never_increases(run):

@@ -49,7 +49,7 @@ def test_the_resolved_scenario_reads_back_equal():
             "speed": {"vmin_mps": 0.5, "vmax_mps": 4.0, "va_hat": 2.0, "vb_hat": 1.0}, "gains": dict(GAINS),
             "helmsman": {"delta": "smooth", "eta_per_m": 0.07},
             "robots": {
-                "r1": {"path": {"kind": "waypoints", "points": ROUTE, "offset_m": 2.0, "smoothing_m2": 0.1}, "lambda": "lap"},
+                "r1": {"path": {"kind": "waypoints", "points": ROUTE, "offset_m": 2.0, "smoothing_m2": 0.1}},
                 "r2": {"path": {"kind": "racetrack", "straight_m": 20.0, "radius_m": 8.0, "transition_m": 4.0,
                                 "direction": "cw", "origin": [1.0, 2.0], "rotation_rad": 0.3}},
                 "r3": {"path": {"kind": "lemniscate", "half_width_m": 12.0, "offset_m": -0.5}},
@@ -60,7 +60,7 @@ def test_the_resolved_scenario_reads_back_equal():
     again = load_scenario_dict(sc.to_dict())
     assert again == sc
     assert again.gains.eta == 0.07
-    assert sc.robots[0].lam == pytest.approx(1.0 - 2.0 * 2 * math.pi / (sc.robots[0].path.table.length + 4 * math.pi))
+    assert sc.robots[0].path.offset_m == 2.0 and sc.robots[0].path.table.offset == 2.0
 
 
 def test_placement_of_the_analytic_kinds():
@@ -129,11 +129,15 @@ def test_bad_csv_is_one_line(tmp_path, text, line):
         load_scenario(tmp_path / "s.toml")
 
 
-def test_bad_helmsman_and_lap():
-    data = one({"kind": "circle", "center": [0.0, 0.0], "radius_m": 3.0}, **{"lambda": "lap"})
-    with pytest.raises(InputError, match=r"^<scenario>: robots\.r1\.lambda: 'lap' needs a closed waypoints, "
-                                         r"racetrack or lemniscate path$"):
+def test_bad_helmsman_and_lane_speeds():
+    """An offset lane's speed follows its curvature, vd = J lambda (va_hat -/+ vb_hat): checked against the band."""
+    data = one({"kind": "waypoints", "points": ROUTE, "offset_m": 4.5})
+    with pytest.raises(InputError, match=r"^<scenario>: robots\.r1\.path\.offset_m: on this offset lane vd = J lambda "
+                                         r"\(va_hat -/\+ vb_hat\) with J = 1 - offset_m \* cc in \[0\.4174, 1\.561\]: "
+                                         r"\[0\.4174, 4\.683\] leaves \[vmin_mps, vmax_mps\] = \[0\.5, 4\]$"):
         load_scenario_dict(data)
+    data["speed"].update(vmin_mps=0.4, vmax_mps=5.0)
+    load_scenario_dict(data)
     data = one({"kind": "lemniscate", "half_width_m": 5.0})
     data["helmsman"] = {"delta": "paper", "eta_per_m": 0.1}
     with pytest.raises(InputError, match=r"^<scenario>: helmsman\.eta_per_m: applies only with delta = \"smooth\"$"):

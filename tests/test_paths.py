@@ -290,13 +290,21 @@ def _table_range(path) -> np.ndarray:
 
 @pytest.mark.parametrize("name", list(TABLE_PATHS))
 def test_table_arc_length_and_tangent(name):
-    """|p'(s)| = 1 to 1e-9 and the tangent of p is psiF, everywhere (beyond an open path's ends, too)."""
+    """|p'(s)| = 1 to 1e-9 and the tangent of p is psiF, everywhere (beyond an open path's ends, too).
+
+    An offset lane is parameterised by its base path's arc length: there |p'(s)| = J = 1 - d cc_base(s),
+    its own arc length per unit of s (Frame.J), and J = 1 exactly on every other path."""
     path = TABLE_PATHS[name]
     ps = PathSet([path])
     s, h = _table_range(path), 1e-3  # fourth-order differences: p's third derivative reaches 1.4 per m^2
     f = ps.frame(s)
     dx, dy = d4(ps, "px", s, h), d4(ps, "py", s, h)
-    np.testing.assert_allclose(np.hypot(dx, dy), 1.0, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(np.hypot(dx, dy), f.J, rtol=0, atol=1e-9)
+    if path.offset_m == 0.0:
+        np.testing.assert_array_equal(f.J, 1.0)
+        np.testing.assert_array_equal(f.dJ, 0.0)
+    else:
+        assert f.J.min() < 0.99 or f.J.max() > 1.01
     np.testing.assert_allclose(wrapped(np.arctan2(dy, dx) - f.psiF), 0.0, rtol=0, atol=1e-8)
 
 
@@ -310,9 +318,11 @@ def test_table_curvature_chain(name):
     away = _away_from_knots(path, s, 2.5 * h)
     assert away.size > 0.8 * s.size
     g = ps.frame(away)
-    np.testing.assert_allclose(d4(ps, "psiF", away, h), g.cc, rtol=0, atol=1e-10)
-    np.testing.assert_allclose(d4(ps, "cc", away, h), g.gc, rtol=0, atol=1e-10)
-    np.testing.assert_allclose(d4(ps, "gc", away, h), g.hc, rtol=0, atol=1e-9)
+    # d/dsigma = (1/J) d/ds: on an offset lane the derivatives along its own arc length
+    np.testing.assert_allclose(d4(ps, "psiF", away, h) / g.J, g.cc, rtol=0, atol=1e-10)
+    np.testing.assert_allclose(d4(ps, "cc", away, h) / g.J, g.gc, rtol=0, atol=1e-10)
+    np.testing.assert_allclose(d4(ps, "gc", away, h) / g.J, g.hc, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(d4(ps, "J", away, h), g.dJ, rtol=0, atol=1e-10)
 
 
 @pytest.mark.parametrize("name", list(TABLE_PATHS))
@@ -326,7 +336,8 @@ def test_table_continuous_at_knots_and_seams(name):
         knots = np.concatenate([knots, t.length * np.array([-1.0, 0.0, 1.0, 2.0])])
     eps = 1e-9
     a, b = ps.frame(knots - eps), ps.frame(knots + eps)
-    for name_, atol in (("px", 1e-8), ("py", 1e-8), ("psiF", 1e-8), ("cc", 1e-8), ("gc", 1e-8), ("hc", 1e-7)):
+    for name_, atol in (("px", 1e-8), ("py", 1e-8), ("psiF", 1e-8), ("cc", 1e-8), ("gc", 1e-8), ("hc", 1e-7),
+                        ("J", 1e-8), ("dJ", 1e-8)):
         np.testing.assert_allclose(getattr(b, name_), getattr(a, name_), rtol=0, atol=atol, err_msg=name_)
 
 
@@ -367,22 +378,33 @@ def test_smoothing_spline_stays_near_the_points():
 
 
 @pytest.mark.parametrize("base,offset", [(Waypoints(ROUTE), 4.5), (Waypoints(ROUTE), -3.0),
+                                         (Waypoints(ROUTE, closed=False), 2.0),
                                          (Racetrack(30.0, 10.0, 6.0), 3.0), (Lemniscate(15.0), -1.0)])
-def test_offset_curve_is_at_distance_d(base, offset):
-    """The offset path's point is the base point moved d along the base's left normal, at the same tangent,
-    and a closed offset's lap is L - d * (turning of the lap)."""
+def test_offset_lane_is_at_distance_d_at_the_same_s(base, offset):
+    """At every s the lane's point is the base point moved d along the base's left normal, with the same
+    tangent (robots with equal s are abreast), curvature cc/(1 - d cc) and J = 1 - d cc; a closed lane's own
+    length is L - d * (turning of the lap)."""
     kwargs = {k: getattr(base, k) for k in base.__dataclass_fields__ if k not in ("table", "offset_m")}
-    off = type(base)(**kwargs, offset_m=offset)
-    pb, po = PathSet([base]), PathSet([off])
-    s = np.linspace(0.0, base.table.length, 997)
-    fb = pb.frame(s)
-    sigma = s - offset * (fb.psiF - fb.psiF[0])  # the offset's arc length at base s
-    fo = po.frame(sigma)
-    np.testing.assert_allclose(fo.px, fb.px - offset * np.sin(fb.psiF), rtol=0, atol=1e-7)
-    np.testing.assert_allclose(fo.py, fb.py + offset * np.cos(fb.psiF), rtol=0, atol=1e-7)
-    np.testing.assert_allclose(fo.psiF, fb.psiF, rtol=0, atol=1e-8)
-    np.testing.assert_allclose(fo.cc, fb.cc / (1 - offset * fb.cc), rtol=0, atol=1e-8)
-    assert off.table.length == pytest.approx(base.table.length - offset * base.table.turn, abs=1e-9)
+    lane = type(base)(**kwargs, offset_m=offset)
+    pb, pl = PathSet([base]), PathSet([lane])
+    s = np.linspace(-30.0, 2.0 * base.table.length, 2997)
+    fb, fl = pb.frame(s), pl.frame(s)
+    # (psiF of lap k adds k * turn, which is 2 pi to ~1e-12: the normal is taken from psiF of lap 0)
+    np.testing.assert_allclose(fl.px, fb.px - offset * np.sin(fb.psiF), rtol=0, atol=1e-10)
+    np.testing.assert_allclose(fl.py, fb.py + offset * np.cos(fb.psiF), rtol=0, atol=1e-10)
+    np.testing.assert_array_equal(fl.psiF, fb.psiF)
+    np.testing.assert_allclose(fl.cc, fb.cc / (1 - offset * fb.cc), rtol=1e-14, atol=1e-15)
+    np.testing.assert_allclose(fl.J, 1 - offset * fb.cc, rtol=0, atol=1e-15)
+    if base.table.closed:
+        u = np.linspace(0.0, base.table.length, 200001)
+        own = np.trapezoid(pl.frame(u).J, u)
+        assert own == pytest.approx(base.table.length - offset * base.table.turn, abs=1e-6)
+
+
+def test_offset_beyond_the_radius_of_curvature_is_refused():
+    with pytest.raises(ValueError, match=r"^offset 8 m is beyond the radius of curvature 7\.\d+ m at s = "):
+        Waypoints(ROUTE, offset_m=8.0)
+    Waypoints(ROUTE, offset_m=6.0)  # J >= 0.2 still
 
 
 def test_racetrack_geometry():

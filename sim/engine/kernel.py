@@ -84,7 +84,7 @@ class Fleet(NamedTuple):
 def _empty(cls: type) -> tuple:
     if cls is Tabulated:
         i, f = np.empty(0, dtype=np.int64), np.empty(0)
-        return TableParams(f, f, f, i, i, np.empty((0, 2)), np.empty((0, 2, 6)), np.empty((0, 2)), np.empty((0, 2)),
+        return TableParams(f, f, f, f, i, i, np.empty((0, 2)), np.empty((0, 2, 6)), np.empty((0, 2)), np.empty((0, 2)),
                            np.empty((0, 2)))
     values: list[np.ndarray] = [np.empty(0) for name in cls.Params._fields if name not in ("table", "row")]
     if cls is SineCurvature:
@@ -122,7 +122,7 @@ def flatten(fl: Fleet) -> tuple:
 def _stage(which, update, y, ys, K, g_in, g_out, rec, record, dt,
            kind, slot, cx, cy, radius, direction, start_angle, lx0, ly0, lheading,
            qx0, qy0, qheading, qc0, qamplitude, qperiod, qtable, qrow,
-           tclosed, tlength, tturn, tcount, trow, tknots, tcoef, tpsi, tpx, tpy,
+           tclosed, tlength, tturn, toffset, tcount, trow, tknots, tcoef, tpsi, tpx, tpy,
            indptr, indices, weights, degree, lam, phi, va_hat, vb_hat, k0, eps, k1, k2, k3, k4, eta, vmin, vmax):
     """RK4 stage `which` (0..3) for every robot: rates at ys (y for stage 0) with the neighbours' gamma
     g_in; then the next stage's state (or, after stage 3, the new y) and its gamma into g_out.
@@ -148,7 +148,7 @@ def _stage(which, update, y, ys, K, g_in, g_out, rec, record, dt,
             f = sine_curvature_frame(SineCurvatureParams(qx0[j], qy0[j], qheading[j], qc0[j], qamplitude[j],
                                                          qperiod[j], qtable, qrow[j]), s)
         else:
-            f = table_frame(TableParams(tclosed[j], tlength[j], tturn[j], tcount[j], trow[j], tknots, tcoef, tpsi,
+            f = table_frame(TableParams(tclosed[j], tlength[j], tturn[j], toffset[j], tcount[j], trow[j], tknots, tcoef, tpsi,
                                         tpx, tpy), s)
         coord = Coordination(lam[i], phi[i], va_hat, vb_hat)
         q = closed_loop(src[0, i], src[1, i], src[2, i], src[3, i], src[4, i], s, f, gains, coord, degree[i], nsum)

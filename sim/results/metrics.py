@@ -80,5 +80,10 @@ def speed_band(ts: Timeseries, vmin: float, vmax: float) -> dict[str, Any]:
 
 def scenario_metrics(sc: Scenario, ts: Timeseries, vd_out_of_range: int | None = None) -> dict[str, Any]:
     """`compute_metrics` with the scenario's speed limits and nominal speeds."""
-    return compute_metrics(ts, vmin=sc.speed.vmin_mps, vmax=sc.speed.vmax_mps, nominal_speed=sc.nominal_speeds(),
+    nominal = sc.nominal_speeds()
+    if any(getattr(r.path, "offset_m", 0.0) for r in sc.robots) and list(ts.robots) == list(sc.robot_ids):
+        s_last = ts["s"][ts.t.size - 1]
+        if np.all(np.isfinite(s_last)):
+            nominal = sc.nominal_speeds(s_last)  # an offset lane's speed follows its curvature
+    return compute_metrics(ts, vmin=sc.speed.vmin_mps, vmax=sc.speed.vmax_mps, nominal_speed=nominal,
                            vd_out_of_range=vd_out_of_range)

@@ -181,16 +181,9 @@ def parse_scenario(data: Any, name: str, base_dir: FsPath, errors: Errors, *, de
 def _robot(t: Table, rid: str, speed: tuple[float, float, float, float] | None,
            base_dir: FsPath = FsPath(".")) -> RobotSpec | None:
     n = t.errors.count
-    lap = t.has("lambda") and t.data["lambda"] == "lap"
-    lam = 1.0 if lap else t.number("lambda", 1.0, positive=True)
-    if lap:
-        t.used.add("lambda")
+    lam = t.number("lambda", 1.0, positive=True)
     phi = t.number("phi", 0.0)
     path = parse_path(t.table("path"), base_dir)
-    if lap and path is not None:
-        lam = lap_lambda(path)
-        if not lam > 0:
-            t.errors.add(t.field("lambda"), "'lap' needs a closed waypoints, racetrack or lemniscate path")
     initial = _initial(t.table("initial", required=False))
     t.finish()
     if t.errors.count == n and speed is not None:
@@ -199,19 +192,22 @@ def _robot(t: Table, rid: str, speed: tuple[float, float, float, float] | None,
         if lo < vmin - RANGE_TOL or hi > vmax + RANGE_TOL:
             t.errors.add(t.field("lambda"), f"vd range lambda*(va_hat -/+ vb_hat) = {lam:g}*({va:g} -/+ {vb:g}) = "
                          f"[{lo:g}, {hi:g}] leaves [vmin_mps, vmax_mps] = [{vmin:g}, {vmax:g}]")
+        elif path is not None:
+            jlo, jhi = lane_speed_range(path)
+            if lo * jlo < vmin - RANGE_TOL or hi * jhi > vmax + RANGE_TOL:
+                t.errors.add(t.field("path") + ".offset_m",
+                             f"on this offset lane vd = J lambda (va_hat -/+ vb_hat) with J = 1 - offset_m * cc in "
+                             f"[{jlo:.4g}, {jhi:.4g}]: [{lo * jlo:.4g}, {hi * jhi:.4g}] leaves [vmin_mps, vmax_mps] = "
+                             f"[{vmin:g}, {vmax:g}]")
     if t.errors.count > n or path is None:
         return None
     return RobotSpec(rid, path, lam, phi, initial)
 
 
-def lap_lambda(path: Any) -> float:
-    """lambda = 'lap': this path's length over the length of its base path (offset 0), so that robots on
-    offset curves of one closed path run their laps in the same time (docs/paths.md)."""
-    from agent.splines import Tabulated
-    if not isinstance(path, Tabulated) or not path.table.closed:
-        return math.nan
-    t = path.table
-    return t.length / (t.length + getattr(path, "offset_m", 0.0) * t.turn)
+def lane_speed_range(path: Any) -> tuple[float, float]:
+    """(min, max) of J = dsigma/ds along the path: 1 except on an offset lane (agent.paths.Frame.J)."""
+    from agent.splines import lane_scale_range
+    return lane_scale_range(path)
 
 
 def load_scenario(path: str | os.PathLike[str]) -> Scenario:

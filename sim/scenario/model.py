@@ -84,9 +84,14 @@ class Scenario:
     def robot(self, robot_id: str) -> RobotSpec:
         return self.robots[self.topology.index[robot_id]]
 
-    def nominal_speeds(self) -> dict[str, float]:
-        """The speeds of (13) on the synchronised manifold: lambda_i * va_hat."""
-        return {r.id: r.lam * self.speed.va_hat for r in self.robots}
+    def nominal_speeds(self, s: np.ndarray | None = None) -> dict[str, float]:
+        """The speeds of (13) on the synchronised manifold: lambda_i * va_hat, times J_i(s_i) on an offset
+        lane if the robots' s are given (agent.paths.Frame.J: there the speed follows the curvature)."""
+        nominal = {r.id: r.lam * self.speed.va_hat for r in self.robots}
+        if s is None:
+            return nominal
+        J = self.path_set().frame(np.asarray(s, dtype=np.float64)).J
+        return {r.id: nominal[r.id] * float(J[i]) for i, r in enumerate(self.robots)}
 
     def path_set(self) -> PathSet:
         return PathSet([r.path for r in self.robots])
