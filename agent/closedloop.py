@@ -89,8 +89,8 @@ def closed_loop(Xq, Yq, psiB, v, r, s, f: Frame, gains: Gains, coord: Coordinati
     vd = f.J * vd_s
     sdot_law = target_speed(x1, psi1, v, gains.k1)  # (6), needed by vd-dot before the torque
     s_rate = sdot_law / f.J
-    vd_dot = f.J * desired_speed_rate(u, s_rate / coord.lam, degree, coord.lam, coord.va_hat, coord.vb_hat) \
-        + f.dJ * s_rate * vd_s
+    vd_dot = f.J * desired_speed_rate(u, s_rate / coord.lam, degree, coord.lam, coord.va_hat, coord.vb_hat)
+    vd_dot = xp.where(f.dJ == 0.0, vd_dot, vd_dot + f.dJ * s_rate * vd_s)  # (no + 0.0: it would turn -0.0 into 0.0)
     F = speed_force(v, vd, vd_dot, gains.k4)  # (12)
     pf = path_following(x1, y1, psi1, v, r, F, f.cc, f.gc, f.hc, gains)  # (6), (9)
     return Laws(v * xp.cos(psiB), v * xp.sin(psiB), r, F, pf.N, pf.sdot / f.J,  # (2)

@@ -101,7 +101,8 @@ def test_sim_bad_scenario(tmp_path: Path) -> None:
     res = pathsync("sim", "s.toml", "--out", "run", "--duration", "1", cwd=tmp_path)
     assert_no_traceback(res)
     assert res.returncode == 2
-    assert res.stderr.splitlines() == ["s.toml: robots.r1.path.kind: must be one of 'circle', 'line', 'sine_curvature', "
+    assert res.stderr.splitlines() == ["s.toml: robots.r1.path.kind: must be one of 'circle', 'line', 'sine_curvature', 'waypoints', "
+                                       "'racetrack', 'lemniscate', "
                                        "got 'spiral'"]
     assert not (tmp_path / "run").exists()
 

@@ -266,8 +266,8 @@ CASES = [
     Case("typo-speed", {"s.toml": paper(("va_hat = 0.2", "va_hatt = 0.2"))},
          [f"{S}: speed.va_hat: missing", f"{S}: speed.va_hatt: unknown key (did you mean 'va_hat'?)"]),
     Case("unknown-key-no-close-match", {"s.toml": paper(("[speed]", "colour = 1\n[speed]"))},
-         [f"{S}: colour: unknown key (known keys: allow_disconnected, dt_s, duration_s, faults, fleet, gains, name, "
-          "record_rate_hz, robot_defaults, robots, seed, speed, topology)"]),
+         [f"{S}: colour: unknown key (known keys: allow_disconnected, dt_s, duration_s, faults, fleet, gains, helmsman, "
+          "name, record_rate_hz, robot_defaults, robots, seed, speed, topology)"]),
     Case("unknown-key-in-initial", {"s.toml": paper(append="\n[robots.r1.initial]\ncolour = 1\n")},
          [f"{S}: robots.r1.initial.colour: unknown key (known keys: psi1_rad, psi_rad, r_radps, s0, v_mps, x, x1, "
           "y, y1)"]),
@@ -277,8 +277,8 @@ CASES = [
 
     # --- paths -------------------------------------------------------------------------------------
     Case("path-kind-unknown", {"s.toml": paper(('kind = "circle"', 'kind = "circel"'))},
-         [f"{S}: robots.r1.path.kind: must be one of 'circle', 'line', 'sine_curvature', got 'circel' "
-          "(did you mean 'circle'?)"]),
+         [f"{S}: robots.r1.path.kind: must be one of 'circle', 'line', 'sine_curvature', 'waypoints', 'racetrack', "
+          "'lemniscate', got 'circel' (did you mean 'circle'?)"]),
     Case("path-kind-missing", {"s.toml": paper(r1_path("{ center = [0.0, 5.0], radius_m = 5.0 }"))},
          [f"{S}: robots.r1.path.kind: missing"]),
     Case("path-missing", {"s.toml": paper((CIRCLE_R1 + "\n", ""))}, [f"{S}: robots.r1.path: missing"]),
@@ -294,7 +294,7 @@ CASES = [
     Case("path-line-point-missing", {"s.toml": paper(r1_path('{ kind = "line", heading_rad = 1.0 }'))},
          [f"{S}: robots.r1.path.point: missing"]),
     Case("path-line-key-of-circle", {"s.toml": paper(r1_path('{ kind = "line", point = [0.0, 0.0], radius_m = 5.0 }'))},
-         [f"{S}: robots.r1.path.radius_m: unknown key (known keys: heading_rad, kind, point)"]),
+         [f"{S}: robots.r1.path.radius_m: unknown key (known keys: heading_rad, kind, origin, point, rotation_rad)"]),
     Case("path-sine-both", {"s.toml": paper(r1_path('{ kind = "sine_curvature", period_m = 20.0, lobes = 3, '
                                                     'c0_per_m = 0.1 }'))},
          [f"{S}: robots.r1.path: give either c0_per_m or lobes, not both"]),
