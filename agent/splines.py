@@ -34,6 +34,7 @@ import numpy as np
 from agent.paths import GL_W, GL_X, PathOf, PathTable, Tabulated
 
 MAX_SEGMENT_M = 0.25  # the longest table segment: cc's interpolation error ~ (h/2)^6 / 720 * |cc^(6)|
+MAX_TURN_RAD = 0.05  # and at most this much turning of the tangent per segment
 MAX_KNOTS = 200_000  # 50 km of path at MAX_SEGMENT_M: a longer path is refused, not tabulated
 RUN_OUT_M = 5.0  # an open path's curvature is brought smoothly to 0 over this length beyond each end
 _GL16 = np.polynomial.legendre.leggauss(16)
@@ -67,11 +68,50 @@ def hermite_coefficients(s: np.ndarray, cc: np.ndarray, gc: np.ndarray, hc: np.n
     return coef
 
 
+def refine(nd: Nodes, max_segment_m: float = MAX_SEGMENT_M, max_turn_rad: float = MAX_TURN_RAD) -> Nodes:
+    """The same curvature (each segment's quintic) on knots close enough that no segment is longer than
+    max_segment_m nor turns the tangent by more than max_turn_rad (bounded by 16 samples of |cc|): the
+    6-node quadrature of p in `table_frame` is then exact to round-off.  A restricted quintic is its own
+    Hermite interpolant, so the path is unchanged."""
+    s = np.asarray(nd.s, dtype=np.float64)
+    coef = hermite_coefficients(s, nd.cc, nd.gc, nd.hc)[:-1]
+    h = np.diff(s)
+    x = np.linspace(0.0, 1.0, 16)
+    t = h[:, None] * x[None, :]
+    kmax = np.max(np.abs(sum(coef[:, j:j + 1] * t ** j for j in range(6))), axis=1)
+    m = np.maximum(np.ceil(h / max_segment_m), np.ceil(h * kmax / max_turn_rad)).astype(np.int64)
+    m = np.maximum(m, 1)
+    if np.all(m == 1):
+        return nd
+    if int(m.sum()) > MAX_KNOTS:
+        raise ValueError(f"the path is too long for {MAX_KNOTS} knots of at most {max_segment_m:g} m")
+    ss, cc, gc, hc = [s[:1]], [nd.cc[:1]], [nd.gc[:1]], [nd.hc[:1]]
+    for n in range(h.size):
+        tt = h[n] * np.arange(1, m[n] + 1) / m[n]
+        a = coef[n]
+        ss.append(s[n] + tt)
+        if m[n] == 1:
+            cc.append(nd.cc[n + 1:n + 2])
+            gc.append(nd.gc[n + 1:n + 2])
+            hc.append(nd.hc[n + 1:n + 2])
+            continue
+        inner = tt[:-1]
+        cc.append(np.append(sum(a[j] * inner ** j for j in range(6)), nd.cc[n + 1]))
+        gc.append(np.append(sum(j * a[j] * inner ** (j - 1) for j in range(1, 6)), nd.gc[n + 1]))
+        hc.append(np.append(sum(j * (j - 1) * a[j] * inner ** (j - 2) for j in range(2, 6)), nd.hc[n + 1]))
+        ss[-1][-1] = s[n + 1]
+    return Nodes(np.concatenate(ss), np.concatenate(cc), np.concatenate(gc), np.concatenate(hc),
+                 nd.psi0, nd.x0, nd.y0)
+
+
 def build_table(nd: Nodes, closed: bool) -> PathTable:
-    """Integrate the curvature quintics into psiF and p at each knot (the very sums `table_frame` makes)."""
+    """Integrate the curvature quintics into psiF and p at each knot (the very sums `table_frame` makes),
+    after `refine`."""
     s = np.asarray(nd.s, dtype=np.float64)
     if np.any(np.diff(s) <= 0.0):
         raise ValueError("knots must increase")
+    nd = refine(nd)
+    s = nd.s
     coef = hermite_coefficients(s, nd.cc, nd.gc, nd.hc)
     h = np.diff(s)
     b = coef[:-1] / np.arange(1, 7)  # psi(t) - psi_n = sum_j b_j t^(j+1)
@@ -171,8 +211,10 @@ def curve_nodes(derivs: Derivs, breaks: np.ndarray, max_segment_m: float = MAX_S
     total = 0
     for a, b in zip(breaks[:-1], breaks[1:]):
         ug = 0.5 * (a + b) + 0.5 * (b - a) * xg
-        length = 0.5 * (b - a) * float(np.sum(wg * curvature_of(derivs(ug))[0]))
-        m = _segments(length, max_segment_m, 2)
+        w, k, _, _ = curvature_of(derivs(ug))
+        length = 0.5 * (b - a) * float(np.sum(wg * w))
+        # short enough that psiF turns at most MAX_TURN_RAD per segment (the quadrature of p stays exact)
+        m = max(_segments(length, max_segment_m, 2), _segments(length * float(np.max(np.abs(k))), MAX_TURN_RAD, 2))
         total += m
         if total > MAX_KNOTS:
             raise ValueError(f"the path is too long for {MAX_KNOTS} knots of at most {max_segment_m:g} m")
