@@ -35,6 +35,7 @@ from agent.paths import GL_W, GL_X, PathOf, PathTable, Tabulated
 
 MAX_SEGMENT_M = 0.25  # the longest table segment: cc's interpolation error ~ (h/2)^6 / 720 * |cc^(6)|
 MAX_TURN_RAD = 0.05  # and at most this much turning of the tangent per segment
+MAX_CURVATURE_PER_M = 10.0  # a curve with a tighter bend (radius under 0.1 m) is refused: nearly a cusp
 MAX_KNOTS = 200_000  # 50 km of path at MAX_SEGMENT_M: a longer path is refused, not tabulated
 RUN_OUT_M = 5.0  # an open path's curvature is brought smoothly to 0 over this length beyond each end
 _GL16 = np.polynomial.legendre.leggauss(16)
@@ -213,8 +214,12 @@ def curve_nodes(derivs: Derivs, breaks: np.ndarray, max_segment_m: float = MAX_S
         ug = 0.5 * (a + b) + 0.5 * (b - a) * xg
         w, k, _, _ = curvature_of(derivs(ug))
         length = 0.5 * (b - a) * float(np.sum(wg * w))
+        kmax = float(np.max(np.abs(k)))
+        if not kmax <= MAX_CURVATURE_PER_M:
+            raise ValueError(f"the curve turns too sharply (radius of curvature {1.0 / kmax:.3g} m, under "
+                             f"{1.0 / MAX_CURVATURE_PER_M:g} m; nearly a cusp): move or add waypoints, or smooth it")
         # short enough that psiF turns at most MAX_TURN_RAD per segment (the quadrature of p stays exact)
-        m = max(_segments(length, max_segment_m, 2), _segments(length * float(np.max(np.abs(k))), MAX_TURN_RAD, 2))
+        m = max(_segments(length, max_segment_m, 2), _segments(length * kmax, MAX_TURN_RAD, 2))
         total += m
         if total > MAX_KNOTS:
             raise ValueError(f"the path is too long for {MAX_KNOTS} knots of at most {max_segment_m:g} m")
@@ -229,6 +234,10 @@ def curve_nodes(derivs: Derivs, breaks: np.ndarray, max_segment_m: float = MAX_S
     w, cc, gc, hc = curvature_of(d)
     if np.any(w <= 1e-9 * max(1.0, float(np.max(w)))):
         raise ValueError("the curve has a cusp (its tangent vanishes)")
+    kmax = float(np.max(np.abs(cc)))
+    if not kmax <= MAX_CURVATURE_PER_M:
+        raise ValueError(f"the curve turns too sharply (radius of curvature {1.0 / kmax:.3g} m, under "
+                         f"{1.0 / MAX_CURVATURE_PER_M:g} m; nearly a cusp): move or add waypoints, or smooth it")
     return Nodes(s, cc, gc, hc, math.atan2(float(d[3][0]), float(d[2][0])), float(d[0][0]), float(d[1][0]))
 
 

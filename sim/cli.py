@@ -62,13 +62,11 @@ def cmd_sim(args: argparse.Namespace) -> int:
         sc = sc.replace(seed=args.seed)
     duration = args.duration if args.duration is not None else sc.duration_s
     show, done = _progress_line("sim", duration)
-    if sc.faults:
-        # a fault schedule needs robot nodes exchanging messages: the networked simulator
-        from sim.engine.netsim import load_fault_scenario
+    if sc.faults is not None:
+        # a fault plan needs robot nodes exchanging messages: the networked simulator
         from sim.runs import run_netsim
 
-        _, schedule = load_fault_scenario(args.scenario)
-        d, metrics = run_netsim(sc, schedule, args.out, duration_s=args.duration, progress=show)
+        d, metrics = run_netsim(sc, args.out, duration_s=args.duration, progress=show)
     else:
         d, metrics = run_simulation(sc, args.out, duration_s=args.duration, progress=show)
     done()
@@ -77,11 +75,10 @@ def cmd_sim(args: argparse.Namespace) -> int:
 
 
 def cmd_netsim(args: argparse.Namespace) -> int:
-    from sim.engine.netsim import load_fault_scenario
     from sim.runs import run_netsim
+    from sim.scenario import load_scenario
 
-    sc, sched = load_fault_scenario(args.scenario)
-    d, m = run_netsim(sc, sched, args.out, seed=args.seed, duration_s=args.duration)
+    d, m = run_netsim(load_scenario(args.scenario), args.out, seed=args.seed, duration_s=args.duration)
     print(summary_line(d, m))
     return 0
 
@@ -138,7 +135,7 @@ def cmd_agent(args: argparse.Namespace) -> int:
                         compensate_delay=args.compensate_delay, resume_state=resume, resume_file=resume_file,
                         start_at_s=args.start_at, tick_offset_s=args.tick_offset, connect_retry=args.connect_retry,
                         **({"publish_rate_hz": args.publish_rate} if args.publish_rate else {}))
-    return run_agent(sc, opts)
+    return run_agent(sc.robot_config(args.robot), opts)
 
 
 def cmd_router(args: argparse.Namespace) -> int:
@@ -196,21 +193,27 @@ def cmd_export(args: argparse.Namespace) -> int:
     return 0
 
 
-def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="pathsync", description=__doc__)
-    sub = p.add_subparsers(dest="command", required=True)
-
+def _add_check(sub) -> None:
     c = sub.add_parser("check", help="validate a scenario or topology file")
     c.add_argument("file")
     c.set_defaults(func=cmd_check)
 
-    s = sub.add_parser("sim", help="run the deterministic in-process fleet simulator")
-    s.add_argument("scenario")
-    s.add_argument("--out", required=True, help="run directory to write")
-    s.add_argument("--duration", type=float, help="simulated seconds (default: the scenario's)")
-    s.add_argument("--seed", type=int, help="root seed (default: the scenario's)")
+
+def _simulator_args(p: argparse.ArgumentParser) -> argparse.ArgumentParser:
+    """What every simulator run takes: SCENARIO --out DIR [--duration T] [--seed N]."""
+    p.add_argument("scenario")
+    p.add_argument("--out", required=True, help="run directory to write")
+    p.add_argument("--duration", type=float, help="simulated seconds (default: the scenario's)")
+    p.add_argument("--seed", type=int, help="root seed (default: the scenario's)")
+    return p
+
+
+def _add_sim(sub) -> None:
+    s = _simulator_args(sub.add_parser("sim", help="run the deterministic in-process fleet simulator"))
     s.set_defaults(func=cmd_sim)
 
+
+def _add_agent(sub) -> None:
     a = sub.add_parser("agent", help="run one robot process")
     a.add_argument("scenario")
     a.add_argument("--robot", required=True, help="robot id")
@@ -236,11 +239,15 @@ def build_parser() -> argparse.ArgumentParser:
                    "answers (a container started before its router)")
     a.set_defaults(func=cmd_agent)
 
+
+def _add_router(sub) -> None:
     ro = sub.add_parser("router", help="run a Zenoh router (mode router)")
     ro.add_argument("--listen", action="append", metavar="ENDPOINT", help=f"default {DEFAULT_ROUTER}")
     ro.add_argument("--exit-on", metavar="KEY", help="exit when something is put on this key")
     ro.set_defaults(func=cmd_router)
 
+
+def _add_record(sub) -> None:
     rc = sub.add_parser("record", help="record a fleet to MCAP (started by `up`)")
     rc.add_argument("--fleet", required=True)
     rc.add_argument("--connect", action="append", metavar="ENDPOINT")
@@ -250,6 +257,8 @@ def build_parser() -> argparse.ArgumentParser:
     rc.add_argument("--connect-retry", action="store_true", help="wait, retrying, until a --connect endpoint answers")
     rc.set_defaults(func=cmd_record)
 
+
+def _add_up(sub) -> None:
     u = sub.add_parser("up", help="run the fleet: router, recorder and one process per robot")
     u.add_argument("scenario")
     u.add_argument("--out", required=True, help="run directory to write")
@@ -274,27 +283,45 @@ def build_parser() -> argparse.ArgumentParser:
                         "(client mode only)")
     u.set_defaults(func=cmd_up)
 
+
+def _add_export(sub) -> None:
     e = sub.add_parser("export", help="derive timeseries.csv from a recording.mcap")
     e.add_argument("recording")
     e.add_argument("--csv", required=True, metavar="OUT")
     e.set_defaults(func=cmd_export)
 
+
+def _add_report(sub) -> None:
     r = sub.add_parser("report", help="draw the figures of a run directory")
     r.add_argument("run_dir")
     r.set_defaults(func=cmd_report)
 
-    n = sub.add_parser("netsim", help="run the fleet of robot nodes through a simulated faulty network")
-    n.add_argument("scenario")
-    n.add_argument("--out", required=True, help="run directory to write")
-    n.add_argument("--duration", type=float, help="simulated seconds (default: the scenario's)")
-    n.add_argument("--seed", type=int, help="root seed (default: the scenario's)")
+
+def _add_netsim(sub) -> None:
+    n = _simulator_args(sub.add_parser("netsim", help="run the fleet of robot nodes through a simulated faulty "
+                                                      "network"))
     n.set_defaults(func=cmd_netsim)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """Every subcommand, registered here and nowhere else."""
+    p = argparse.ArgumentParser(prog="pathsync", description=__doc__)
+    sub = p.add_subparsers(dest="command", required=True)
+    _add_check(sub)
+    _add_sim(sub)
+    _add_agent(sub)
+    _add_router(sub)
+    _add_record(sub)
+    _add_up(sub)
+    _add_export(sub)
+    _add_report(sub)
+    _add_netsim(sub)
 
     # the subsystems that own their subcommands: each registered here, none by another
     from sim.docker import compose, conductor, hostfaults
-    from sim import sweep
+    from sim.sweep import command as sweep_command
 
-    sweep.add_subcommand(sub)
+    sweep_command.add_subcommand(sub)
     compose.add_subcommand(sub)
     conductor.add_subcommand(sub)
     hostfaults.add_subcommand(sub)

@@ -80,9 +80,10 @@ def star_routes(draw):
 def test_any_closed_route_is_a_c2_path_through_its_points(route):
     try:
         path = Waypoints(route)
-    except ValueError as exc:  # a spline with a cusp is refused, with a reason
+    except ValueError as exc:  # a spline with (nearly) a cusp is refused, with a reason
         assert "cusp" in str(exc)
         return
+    assert np.max(np.abs(PathSet([path]).frame(np.linspace(0, path.table.length, 5001)).cc)) <= 10.5
     t = path.table
     ps = PathSet([path])
     # closed: the seam joins with no jump, and the tangent turns by a whole number of turns

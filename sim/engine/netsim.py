@@ -23,40 +23,21 @@ nothing of its neighbours until they are heard again.
 
 from __future__ import annotations
 
-import os
 from dataclasses import dataclass
-from pathlib import Path as FsPath
 from typing import Callable
 
 import numpy as np
 
-from agent.closedloop import PSI, S, V, R, X, Y
-from agent.faults import FaultSchedule, NodeChange, parse_faults
-from agent.frenet import wrap_angle
+from agent.faults import FaultSchedule, NodeChange
 from agent.messages import Drop
 from agent.node import NodeOptions, RobotNode
+from agent.transport import Transport
 from agent.speed import outside_limits
 from sim.engine.network import Event, SimNetwork
-from sim.scenario import Scenario, parse_scenario
+from sim.engine.nodefaults import NodeFaultQueue, apply, planned_changes
+from sim.scenario import Scenario
+from agent.record import record_values
 from sim.results.timeseries import COLUMNS, Timeseries
-from topology.fields import Errors, Table, read_toml
-
-
-# -- the scenario file with its [faults] table -------------------------------------------------
-def load_fault_scenario(path: str | os.PathLike[str]) -> tuple[Scenario, FaultSchedule]:
-    """A scenario file with an optional [faults] table (agent.faults).  Raises InputError naming
-    the file and the field, for the scenario and the faults alike."""
-    name = os.fspath(path)
-    errors = Errors(name)
-    data = read_toml(name)
-    faults_raw = data.pop("faults", {})
-    sc = parse_scenario(data, name, FsPath(name).parent, errors, default_name=FsPath(name).stem)
-    sched = None
-    if sc is not None:
-        sched = parse_faults(Table(faults_raw, "faults", errors), sc.robot_ids)
-    errors.raise_if_any()
-    assert sc is not None and sched is not None
-    return sc, sched
 
 
 def node_options(sc: Scenario, schedule: FaultSchedule) -> NodeOptions:
@@ -105,35 +86,38 @@ class NetSim:
         self.seed = sc.seed if seed is None else seed
         self.opts = options or node_options(sc, schedule)
         self.net = SimNetwork(sc.topology, schedule, self.seed, liveliness=schedule.agent.liveliness)
+        self.configs = {r: sc.robot_config(r) for r in sc.robot_ids}
         self.nodes: dict[str, RobotNode] = {}
         self.status = {r: "up" for r in sc.robot_ids}
         for r in sc.robot_ids:
             self._start(r, None)
 
     def _start(self, robot: str, state: np.ndarray | None) -> None:
-        tr = self.net.attach(robot, _Inbound(self, robot))
-        node = RobotNode(self.sc, robot, tr.publish_s, tr.publish_telemetry, self.opts, on_event=self.net.log)
+        tr: Transport = self.net.attach(robot, _Inbound(self, robot))
+        node = RobotNode(self.configs[robot], tr.publish_s, tr.publish_telemetry, self.opts, on_event=self.net.log)
         if state is not None:
             node.state = state.copy()
         self.nodes[robot] = node
 
-    def apply(self, ch: NodeChange, t: float) -> None:
-        r = ch.robot
-        if ch.kind == "crash":
-            self.status[r] = "crashed"
-            self.net.log(t, "crash", r, "")
-            self.net.set_up(r, False)
-        elif ch.kind == "restart":
-            self.net.log(t, "restart", r, ch.state)
-            self._start(r, self.nodes[r].state if ch.state == "resume" else None)
-            self.status[r] = "up"
-            self.net.set_up(r, True)
-        elif ch.kind == "pause":
-            self.status[r] = "paused"
-            self.net.log(t, "pause", r, "")
-        elif ch.kind == "unpause":
-            self.status[r] = "up"
-            self.net.log(t, "unpause", r, "")
+    # -- node faults in virtual time (a sim.engine.nodefaults back-end) ------------------------
+    def crash(self, ch: NodeChange, t: float) -> str:
+        self.status[ch.robot] = "crashed"
+        self.net.set_up(ch.robot, False)
+        return ""
+
+    def restart(self, ch: NodeChange, t: float) -> str:
+        self._start(ch.robot, self.nodes[ch.robot].state if ch.state == "resume" else None)
+        self.status[ch.robot] = "up"
+        self.net.set_up(ch.robot, True)
+        return ch.state
+
+    def pause(self, ch: NodeChange, t: float) -> str:
+        self.status[ch.robot] = "paused"
+        return ""
+
+    def unpause(self, ch: NodeChange, t: float) -> str:
+        self.status[ch.robot] = "up"
+        return ""
 
     def run(self, duration_s: float | None = None, *, record_every: int | None = None,
             progress: Callable[[float], None] | None = None) -> NetSimResult:
@@ -148,8 +132,7 @@ class NetSim:
         n_rec = steps // every + 1
         times = np.empty(n_rec)
         cols = {c: np.full((n_rec, len(robots)), np.nan) for c in COLUMNS}
-        changes = list(self.schedule.node_changes())
-        ci = 0
+        changes = NodeFaultQueue(planned_changes(self.schedule))
         out_of_range = 0
         vmin, vmax = sc.speed.vmin_mps, sc.speed.vmax_mps
         k = 0
@@ -157,9 +140,8 @@ class NetSim:
         for n in range(steps + 1):
             t = n * dt
             self.net.advance(t)
-            while ci < len(changes) and changes[ci].t <= t + 1e-9:
-                self.apply(changes[ci], t)
-                ci += 1
+            for ch in changes.due(t):
+                self.net.log(t, ch.kind, ch.robot, apply(self, ch, t))
             running = [r for r in robots if self.status[r] == "up"]
             for r in running:
                 self.net.endpoints[r].poll()
@@ -176,9 +158,7 @@ class NetSim:
                 else:
                     continue
                 if rec:
-                    vals = (y[X], y[Y], wrap_angle(y[PSI]), y[S], y[S] / lam[i] - phi[i], ev.x1, ev.y1, ev.psi1,
-                            y[V], ev.vd, y[R], ev.F, ev.N, ev.V2)
-                    for c, v in zip(COLUMNS, vals):
+                    for c, v in zip(COLUMNS, record_values(y, ev, lam[i], phi[i])):
                         cols[c][k, i] = float(v)
             if rec:
                 times[k] = t
@@ -193,5 +173,8 @@ class NetSim:
 def simulate_network(sc: Scenario, schedule: FaultSchedule | None = None, *, seed: int | None = None,
                      duration_s: float | None = None, options: NodeOptions | None = None,
                      progress: Callable[[float], None] | None = None) -> NetSimResult:
-    """Run the fleet of RobotNodes through the simulated network under `schedule` (none: no faults)."""
-    return NetSim(sc, schedule or FaultSchedule(), seed=seed, options=options).run(duration_s, progress=progress)
+    """Run the fleet of RobotNodes through the simulated network under `schedule` (by default the scenario's
+    fault plan; a scenario without one: a perfect network)."""
+    if schedule is None:
+        schedule = sc.faults if sc.faults is not None else FaultSchedule()
+    return NetSim(sc, schedule, seed=seed, options=options).run(duration_s, progress=progress)
