@@ -121,6 +121,14 @@ def _overload_xp(numba) -> None:
     def _index(x, upper):
         return lambda x, upper: min(int(x), upper)
 
+    @overload(xp.take)
+    def _take(table, row, n):
+        return lambda table, row, n: table[row, n]
+
+    @overload(xp.take3)
+    def _take3(table, row, n, j):
+        return lambda table, row, n, j: table[row, n, j]
+
     @overload(xp.clamp)
     def _clamp(x, lo, hi):
         return lambda x, lo, hi: min(max(x, lo), hi)

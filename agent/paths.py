@@ -261,17 +261,17 @@ def table_frame(p: TableParams, s: np.ndarray) -> Frame:
     closed = p.closed > 0.5
     k = xp.where(closed, xp.floor(s / p.length), 0.0 * s)
     u = s - k * p.length
-    first = p.knots[rows, 0]
-    last = p.knots[rows, p.count - 1]
+    first = xp.take(p.knots, rows, 0)
+    last = xp.take(p.knots, rows, p.count - 1)
     uc = xp.clamp(u, first, last)  # an open path goes on straight beyond its ends (where cc = gc = hc = 0)
     n = xp.locate(p.knots, rows, uc, p.count)
-    t = uc - p.knots[rows, n]
-    a0, a1, a2 = p.coef[rows, n, 0], p.coef[rows, n, 1], p.coef[rows, n, 2]
-    a3, a4, a5 = p.coef[rows, n, 3], p.coef[rows, n, 4], p.coef[rows, n, 5]
+    t = uc - xp.take(p.knots, rows, n)
+    a0, a1, a2 = xp.take3(p.coef, rows, n, 0), xp.take3(p.coef, rows, n, 1), xp.take3(p.coef, rows, n, 2)
+    a3, a4, a5 = xp.take3(p.coef, rows, n, 3), xp.take3(p.coef, rows, n, 4), xp.take3(p.coef, rows, n, 5)
     cc = a0 + t * (a1 + t * (a2 + t * (a3 + t * (a4 + t * a5))))
     gc = a1 + t * (2.0 * a2 + t * (3.0 * a3 + t * (4.0 * a4 + t * 5.0 * a5)))
     hc = 2.0 * a2 + t * (6.0 * a3 + t * (12.0 * a4 + t * 20.0 * a5))
-    psi_n = p.psi[rows, n]
+    psi_n = xp.take(p.psi, rows, n)
     b1, b2, b3, b4, b5, b6 = a0, a1 / 2.0, a2 / 3.0, a3 / 4.0, a4 / 5.0, a5 / 6.0
     psi = psi_n + t * (b1 + t * (b2 + t * (b3 + t * (b4 + t * (b5 + t * b6)))))
     cx = 0.0 * t
@@ -283,8 +283,8 @@ def table_frame(p: TableParams, s: np.ndarray) -> Frame:
         cy = cy + GL_W[j] * xp.sin(pj)
     e = u - uc
     cos_psi, sin_psi = xp.cos(psi), xp.sin(psi)
-    px = p.px[rows, n] + 0.5 * t * cx + e * cos_psi
-    py = p.py[rows, n] + 0.5 * t * cy + e * sin_psi
+    px = xp.take(p.px, rows, n) + 0.5 * t * cx + e * cos_psi
+    py = xp.take(p.py, rows, n) + 0.5 * t * cy + e * sin_psi
     # the offset curve q = p + d n at base arc length s: own arc length sigma with dsigma/ds = J = 1 - d cc,
     # curvature cc/J, dcc_q/dsigma = gc/J^3, d2cc_q/dsigma2 = hc/J^4 + 3 d gc^2/J^5 (d = 0: the base itself)
     d = p.offset

@@ -75,6 +75,21 @@ def clamp(x, lo, hi):
     return np.minimum(np.maximum(x, lo), hi)
 
 
+def take(table, row, n):
+    """table[row, n]; a Python float for one robot (row an int), whose arithmetic is several times faster
+    than numpy scalars'."""
+    if isinstance(row, int):
+        return float(table[row, n])
+    return table[row, n]
+
+
+def take3(table, row, n, j):
+    """table[row, n, j], as `take`."""
+    if isinstance(row, int):
+        return float(table[row, n, j])
+    return table[row, n, j]
+
+
 def locate(knots, row, u, count):
     """The segment n (0 <= n <= count - 2) with knots[row, n] <= u < knots[row, n + 1], for u inside
     [knots[row, 0], knots[row, count - 1]]: a binary search along each row (the same answer as

@@ -1,12 +1,15 @@
 """The distributed fleet on a generalized path: `pathsync up scenarios/racetrack.toml` (real router, recorder
 and four agent processes over Zenoh on loopback) converges like the simulator.
 
-60 s simulated at time scale 10 (about 6 s of wall time plus start-up).  Run it under the heavy-run lock.
+60 s simulated at time scale 5 (12 s of wall time plus start-up): at 10, with the machine shared, the robots
+missed over half their 1 ms tick deadlines in one run and the spread stayed above 0.01 until 53 s.  Run it
+under the heavy-run lock.
 
 With --compensate-delay: here gamma runs at va_hat = 2 m/s (the paper's normalised 0.2 rad/s is ten times
 slower), so the age of a held neighbour value (up to one publish period, 1/50 s, plus transport, times the
 time scale) is worth centimetres of gamma; uncompensated, every robot sees its neighbours behind it and the
-fleet settles about 1.5 % below va_hat (measured: speeds 1.963-1.979 m/s, spread 0.011 at 60 s).  The
+fleet settles about 1.5 % below va_hat (measured at time scale 10: speeds 1.963-1.979 m/s, spread 0.011
+at 60 s).  The
 compensation predicts each s_j forward from its timestamp, and the fleet then converges as the simulator."""
 
 from __future__ import annotations
@@ -29,7 +32,7 @@ T_S = 60.0
 @pytest.mark.slow
 def test_racetrack_fleet_converges_like_the_simulator(procs, tmp_path):
     out = tmp_path / "racetrack"
-    p = procs.start(pathsync("up", RACETRACK, "--out", str(out), "--time-scale", "10", "--duration", str(T_S),
+    p = procs.start(pathsync("up", RACETRACK, "--out", str(out), "--time-scale", "5", "--duration", str(T_S),
                               "--compensate-delay"))
     output, _ = p.communicate(timeout=240)
     assert p.returncode == 0, output.decode(errors="replace")
