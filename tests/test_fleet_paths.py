@@ -14,8 +14,6 @@ compensation predicts each s_j forward from its timestamp, and the fleet then co
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import numpy as np
 import pytest
 

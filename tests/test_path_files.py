@@ -3,7 +3,6 @@ one-line errors ('FILE: robots.r1.path.FIELD: ...'), and the warnings of `pathsy
 
 from __future__ import annotations
 
-import copy
 import math
 import subprocess
 from pathlib import Path
@@ -11,8 +10,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from agent.paths import Circle, Line, PathSet, SineCurvature
-from agent.splines import Lemniscate, Racetrack, Waypoints
+from agent.paths import Circle, Line, SineCurvature
+from agent.splines import Waypoints
 from sim.scenario import load_scenario, load_scenario_dict
 from sim.scenario.checks import scenario_warnings
 from topology.fields import InputError

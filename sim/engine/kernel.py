@@ -146,8 +146,8 @@ def _stage(which, update, y, ys, K, g_in, g_out, rec, record, dt,
             f = sine_curvature_frame(SineCurvatureParams(qx0[j], qy0[j], qheading[j], qc0[j], qamplitude[j],
                                                          qperiod[j], qtable, qrow[j]), s)
         else:
-            f = table_frame(TableParams(tclosed[j], tlength[j], tturn[j], toffset[j], tcount[j], trow[j], tknots, tcoef, tpsi,
-                                        tpx, tpy), s)
+            f = table_frame(TableParams(tclosed[j], tlength[j], tturn[j], toffset[j], tcount[j], trow[j], tknots,
+                                        tcoef, tpsi, tpx, tpy), s)
         coord = Coordination(lam[i], phi[i], va_hat, vb_hat)
         q = closed_loop(src[0, i], src[1, i], src[2, i], src[3, i], src[4, i], s, f, gains, coord, degree[i], nsum)
         K[which, 0, i] = q.dX
