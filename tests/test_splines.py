@@ -75,7 +75,7 @@ def star_routes(draw):
     return tuple((r * math.cos(a), r * math.sin(a)) for r, a in zip(radii, ang))
 
 
-@SETTINGS
+@settings(max_examples=15, deadline=None, suppress_health_check=[HealthCheck.too_slow])  # each builds a spline
 @given(star_routes())
 def test_any_closed_route_is_a_c2_path_through_its_points(route):
     try:
