@@ -189,3 +189,20 @@ def test_cli_rejects_an_unknown_engine(tmp_path):
     r = subprocess.run([sys.executable, "-m", "sim.cli", "netsim", str(REPO / "scenarios" / "faults" / "loss.toml"),
                         "--out", str(tmp_path / "x"), "--engine", "fast"], capture_output=True, text=True, env=env)
     assert r.returncode == 2 and "invalid choice: 'fast'" in r.stderr and "Traceback" not in r.stderr
+
+
+@pytest.mark.parametrize("name", ["waypoints", "racetrack", "figure8", "offset_convoy"])
+def test_every_path_kind_runs_the_same_in_both_engines(name):
+    """Tabulated paths (splines, racetracks, lemniscates, offset lanes) under loss, jitter and a crash: the
+    compiled engine dispatches each robot to its own kind of path, as the nodes do."""
+    sc = load_scenario(REPO / "scenarios" / f"{name}.toml")
+    crashed = sc.robot_ids[1]
+    plan = parse_faults(Table({"loss": [{"p": 0.3}], "delay": [{"delay_s": 0.02, "jitter_s": 0.01}],
+                               "crash": [{"robot": crashed, "at_s": 2.0}]}, "faults", Errors(name)), sc.robot_ids)
+    sc = sc.replace(faults=plan, duration_s=4.0)
+    ref = simulate_network(sc)
+    got = simulate_compiled(sc)
+    assert list(got.events) == list(ref.events) and any(e[1] == "crash" for e in ref.events)
+    for c in ref.timeseries.data:
+        a, b = ref.timeseries[c], got.timeseries[c]
+        assert np.array_equal(np.isnan(a), np.isnan(b)) and np.nanmax(np.abs(a - b)) <= TOL, c

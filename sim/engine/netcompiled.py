@@ -297,6 +297,8 @@ class CompiledNetSim:
 def simulate_compiled(sc: Scenario, schedule: FaultSchedule | None = None, *, seed: int | None = None,
                       duration_s: float | None = None, options: NodeOptions | None = None,
                       progress: Callable[[float], None] | None = None) -> CompiledResult:
-    """The compiled netsim of `sc` under `schedule` (none: no faults)."""
-    return CompiledNetSim(sc, schedule or FaultSchedule(), seed=seed, options=options).run(duration_s,
-                                                                                            progress=progress)
+    """The compiled netsim of `sc` under `schedule` (by default the scenario's fault plan; a scenario without
+    one: a perfect network), as `sim.engine.netsim.simulate_network`."""
+    if schedule is None:
+        schedule = sc.faults if sc.faults is not None else FaultSchedule()
+    return CompiledNetSim(sc, schedule, seed=seed, options=options).run(duration_s, progress=progress)

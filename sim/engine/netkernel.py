@@ -27,7 +27,7 @@ from typing import NamedTuple
 import numpy as np
 
 from agent import fate as FT
-from sim.engine.kernel import CIRCLE, LINE, Fleet, _jit as njit, numba  # compiles the laws; cached njit
+from sim.engine.kernel import CIRCLE, LINE, SINE, _jit as njit, numba  # compiles the laws; cached njit
 
 FT.register_numba(numba)
 
@@ -39,8 +39,8 @@ from agent.closedloop import Coordination, closed_loop  # noqa: E402
 from agent.frenet import wrap_angle  # noqa: E402
 from agent.fate import (DELAY, DUPLICATE, GE_LOSS, LOSS, REORDER, delay_draw, ge_advance, ge_lost,  # noqa: E402
                         message_key, stream, uniform)
-from agent.paths import (CircleParams, LineParams, SineCurvatureParams, circle_frame, line_frame,  # noqa: E402
-                         sine_curvature_frame)
+from agent.paths import (CircleParams, LineParams, SineCurvatureParams, TableParams, circle_frame,  # noqa: E402
+                         line_frame, sine_curvature_frame, table_frame)
 from agent.rk4 import rk4_combine, rk4_stage  # noqa: E402
 from agent.speed import outside_limits  # noqa: E402
 
@@ -251,9 +251,14 @@ def _rates(fl, i, y0, y1, y2, y3, y4, y5, deg, nsum):
         ln = fl.lines
         f = line_frame(LineParams(ln.x0[j], ln.y0[j], ln.heading[j]), y5)
         return closed_loop(y0, y1, y2, y3, y4, y5, f, fl.gains, coord, deg, nsum)
-    q = fl.sines
-    f = sine_curvature_frame(SineCurvatureParams(q.x0[j], q.y0[j], q.heading[j], q.c0[j], q.amplitude[j],
-                                                 q.period[j], q.table, q.row[j]), y5)
+    if fl.kind[i] == SINE:
+        q = fl.sines
+        f = sine_curvature_frame(SineCurvatureParams(q.x0[j], q.y0[j], q.heading[j], q.c0[j], q.amplitude[j],
+                                                     q.period[j], q.table, q.row[j]), y5)
+        return closed_loop(y0, y1, y2, y3, y4, y5, f, fl.gains, coord, deg, nsum)
+    tb = fl.tables
+    f = table_frame(TableParams(tb.closed[j], tb.length[j], tb.turn[j], tb.offset[j], tb.count[j], tb.row[j],
+                                tb.knots, tb.coef, tb.psi, tb.px, tb.py), y5)
     return closed_loop(y0, y1, y2, y3, y4, y5, f, fl.gains, coord, deg, nsum)
 
 
