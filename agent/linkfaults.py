@@ -64,11 +64,11 @@ class LinkFaultReceiver:
         """One message from `sender`, put through its link's fate at `now`."""
         link = (sender, self.robot)
         self.counts["received"] += 1
-        fate = self.channels[sender].fate(now)
+        seq = payload_seq(payload)
+        fate = self.channels[sender].fate(now, seq)  # a function of the message's seq (agent.fate)
         if fate.cut:
             self.counts["cut"] += 1  # the cut itself is reported when it begins
             return
-        seq = payload_seq(payload)
         if fate.dropped:
             self.counts["dropped"] += 1
             self.report.drop(now, link, seq, fate.dropped)

@@ -45,6 +45,9 @@ def cmd_check(args: argparse.Namespace) -> int:
     if is_scenario_data(data):
         sc = load_scenario(args.file)
         print(f"{args.file}: ok: scenario {sc.name!r}, {len(sc.robots)} robots, {len(sc.topology.edges)} edges")
+        from sim.scenario.checks import scenario_warnings
+        for w in scenario_warnings(sc):
+            print(f"{args.file}: warning: {w}")
     else:
         top = load_topology(args.file)
         print(f"{args.file}: ok: topology, {len(top.robots)} robots, {len(top.edges)} edges")
@@ -76,7 +79,8 @@ def cmd_netsim(args: argparse.Namespace) -> int:
     from sim.runs import run_netsim
     from sim.scenario import load_scenario
 
-    d, m = run_netsim(load_scenario(args.scenario), args.out, seed=args.seed, duration_s=args.duration)
+    d, m = run_netsim(load_scenario(args.scenario), args.out, seed=args.seed, duration_s=args.duration,
+                      engine=args.engine)
     print(summary_line(d, m))
     return 0
 
@@ -345,6 +349,8 @@ def _add_report(sub) -> None:
 def _add_netsim(sub) -> None:
     n = _simulator_args(sub.add_parser("netsim", help="run the fleet of robot nodes through a simulated faulty "
                                                       "network"))
+    n.add_argument("--engine", choices=("nodes", "compiled"),
+                   help="compiled: the numba kernel (default wherever it can run); nodes: one RobotNode per robot")
     n.set_defaults(func=cmd_netsim)
 
 

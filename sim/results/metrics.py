@@ -59,10 +59,31 @@ def compute_metrics(ts: Timeseries, *, vmin: float, vmax: float, nominal_speed: 
         "vd_out_of_range_count": vd_out_of_range,
         "vd_min_mps": _num(float(np.nanmin(vd))),
         "vd_max_mps": _num(float(np.nanmax(vd))),
+        **speed_band(ts, vmin, vmax),
+    }
+
+
+def speed_band(ts: Timeseries, vmin: float, vmax: float) -> dict[str, Any]:
+    """The robots' own speed v against [vmin, vmax], which Proposition 1 assumes (v >= vmin > 0): the
+    recorded samples (robot x record) outside the band, the last time one was, and each robot's
+    minimum and maximum v."""
+    v = ts["v"]
+    out = outside_limits(v, vmin, vmax)
+    rows = np.nonzero(out.any(axis=1))[0]
+    return {
+        "v_out_of_range_samples": int(np.count_nonzero(out)),
+        "v_out_of_range_last_s": float(ts.t[rows[-1]]) if rows.size else None,
+        "v_min_mps": {r: _num(float(np.nanmin(v[:, i]))) for i, r in enumerate(ts.robots)},
+        "v_max_mps": {r: _num(float(np.nanmax(v[:, i]))) for i, r in enumerate(ts.robots)},
     }
 
 
 def scenario_metrics(sc: Scenario, ts: Timeseries, vd_out_of_range: int | None = None) -> dict[str, Any]:
     """`compute_metrics` with the scenario's speed limits and nominal speeds."""
-    return compute_metrics(ts, vmin=sc.speed.vmin_mps, vmax=sc.speed.vmax_mps, nominal_speed=sc.nominal_speeds(),
+    nominal = sc.nominal_speeds()
+    if any(getattr(r.path, "offset_m", 0.0) for r in sc.robots) and list(ts.robots) == list(sc.robot_ids):
+        s_last = ts["s"][ts.t.size - 1]
+        if np.all(np.isfinite(s_last)):
+            nominal = sc.nominal_speeds(s_last)  # an offset lane's speed follows its curvature
+    return compute_metrics(ts, vmin=sc.speed.vmin_mps, vmax=sc.speed.vmax_mps, nominal_speed=nominal,
                            vd_out_of_range=vd_out_of_range)
