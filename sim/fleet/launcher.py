@@ -16,6 +16,11 @@ Ctrl-C or SIGTERM cancels the current phase (start-up or run); shutdown always r
 with the launcher even when it is SIGKILLed (PR_SET_PDEATHSIG).  Then the run directory is written
 from the recording (`sim.fleet.outcome`); meta.json records the seed, the [faults] table and every
 process, restarted ones with their own PID.
+
+With `--netns` (`sim.fleet.hosts`, `sim.fleet.netns`) the run happens on emulated hosts: the
+namespaces are made before start-up and removed after shutdown, whatever happened; each host's
+router, the recorder on host 1 and every agent in its host's namespace; the scenario's
+[[faults.net]] entries are played as nftables rules (`sim.fleet.kernelfaults`), events by "kernel".
 """
 
 from __future__ import annotations
