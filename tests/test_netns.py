@@ -212,9 +212,9 @@ def test_kernel_partition_heals(procs, tmp_path):
     g = ts["gamma"]
     at = lambda t: int(np.argmin(np.abs(ts.t - t)))  # noqa: E731
     # each side syncs internally: r1-r2 on h1 during the partition, r3-r4 on h2 as first seen after it
-    assert abs(g[at(39.0), 0] - g[at(39.0), 1]) < 0.3 * abs(g[at(20.0), 0] - g[at(20.0), 1])
+    assert abs(g[at(39.0), 0] - g[at(39.0), 1]) < 0.3 * abs(g[at(19.0), 0] - g[at(19.0), 1])
     back = next(k for k in range(at(40.0), len(ts.t)) if np.isfinite(g[k, 2]) and np.isfinite(g[k, 3]))
-    assert abs(g[back, 2] - g[back, 3]) < 0.3 * abs(g[at(20.0), 2] - g[at(20.0), 3])
+    assert abs(g[back, 2] - g[back, 3]) < 0.3 * abs(g[at(19.0), 2] - g[at(19.0), 3])  # before it: h2 unseen since
     # liveliness across the router mesh: h2's robots went out (seen from h1) during it, came back after it
     seen = {r: [(_sim_t(ns, meta), a) for ns, rob, a in rec.alive if rob == r] for r in ("r3", "r4")}
     for r, changes in seen.items():
