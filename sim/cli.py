@@ -161,7 +161,10 @@ def _hosts_options(args: argparse.Namespace) -> dict[str, object]:
             raise InputError([Problem("pathsync up", "--hosts", "--hosts and --transport need --netns "
                                       "(the hosts are network namespaces)")])
         return {}
-    from sim.fleet.netns import NetnsError, check_prerequisites
+    from sim.fleet.netns import MAX_HOSTS, NetnsError, check_prerequisites
+
+    if args.hosts is not None and not 1 <= args.hosts <= MAX_HOSTS:
+        raise InputError([Problem("pathsync up", "--hosts", f"must be between 1 and {MAX_HOSTS}, got {args.hosts}")])
 
     if args.mode == "peer" or args.secure:
         raise InputError([Problem("pathsync up", "--netns", "runs a router per host: not with --mode peer "

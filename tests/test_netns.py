@@ -322,3 +322,15 @@ def test_udp_router_links_carry_tcp_and_udp_and_s_goes_best_effort():
     assert udp.agent_extra("f") == {"qos/publication": [{"key_exprs": ["pathsync/f/*/s"],
                                                          "config": {"reliability": "best_effort"}}]}
     assert tcp.agent_extra("f") == {}
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["--hosts", "0", "--netns"], "pathsync up: --hosts: must be between 1 and 200, got 0"),
+    (["--hosts", "2"], "pathsync up: --hosts: --hosts and --transport need --netns (the hosts are network namespaces)"),
+    (["--netns", "--mode", "peer"], "pathsync up: --netns: runs a router per host: not with --mode peer or --secure"),
+])
+def test_bad_hosts_options_are_one_line_exit_2(capsys, argv, message):
+    from sim import cli
+
+    assert cli.main(["up", PAPER, "--out", "/nonexistent/x", *argv]) == 2
+    assert capsys.readouterr().err.strip() == message
