@@ -1,19 +1,40 @@
-"""Figures of a run directory, like the paper's Figs. 3-6, plus each robot's V2 of eq. (10)."""
+"""`pathsync report DIR`: the figures of a run directory (the paper's Figs. 3-6 and their companions)
+and a one-page summary.png.  The figures live in figures_paper, figures_faults and summary_page."""
 
 from __future__ import annotations
 
 import os
 from pathlib import Path
+from typing import Callable
 
-import numpy as np
-
-from agent.paths import PathSet
-from sim.scenario import load_scenario
-from sim.results.timeseries import Timeseries
-from topology.fields import InputError, Problem
+from sim.results.figures_faults import fault_marks, fig_up_down
+from sim.results.figures_paper import (fig_controls, fig_lyapunov, fig_pairwise, fig_path_errors, fig_speeds,
+                                       fig_trajectories)
+from sim.results.rundata import Run, load_run
+from sim.results.summary_page import fig_summary
 
 FIGURES = ("fig3_trajectories.png", "fig4_speeds.png", "fig5_path_parameter_errors.png",
-           "fig6_speed_errors.png", "fig7_lyapunov_V2.png")
+           "fig6_speed_errors.png", "fig7_lyapunov_V2.png", "fig8_path_errors.png", "fig9_controls.png",
+           "summary.png")
+UP_DOWN = "fig10_up_down.png"  # fleet runs, and any run with node faults
+
+DRAW: dict[str, Callable[[Run], object]] = {
+    "fig3_trajectories.png": fig_trajectories,
+    "fig4_speeds.png": fig_speeds,
+    "fig5_path_parameter_errors.png": lambda run: fig_pairwise(run, "s"),
+    "fig6_speed_errors.png": lambda run: fig_pairwise(run, "v"),
+    "fig7_lyapunov_V2.png": fig_lyapunov,
+    "fig8_path_errors.png": fig_path_errors,
+    "fig9_controls.png": fig_controls,
+    UP_DOWN: fig_up_down,
+    "summary.png": fig_summary,
+}
+
+
+def figure_names(run: Run) -> tuple[str, ...]:
+    """The figures `write_report` draws for this run."""
+    extra = (UP_DOWN,) if run.is_fleet or fault_marks(run).lines else ()
+    return FIGURES[:-1] + extra + FIGURES[-1:]
 
 
 def write_report(run_dir: str | os.PathLike[str]) -> list[Path]:
@@ -22,91 +43,14 @@ def write_report(run_dir: str | os.PathLike[str]) -> list[Path]:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    d = Path(run_dir)
-    for name in ("scenario.toml", "timeseries.csv"):
-        if not (d / name).is_file():
-            raise InputError([Problem(os.fspath(d / name), "", "missing: not a pathsync run directory")])
-    sc = load_scenario(d / "scenario.toml")
-    ts = Timeseries.read_csv(d / "timeseries.csv")
-    if ts.t.size == 0:
-        raise InputError([Problem(os.fspath(d / "timeseries.csv"), "", "no samples")])
-    lam = {r.id: r.lam for r in sc.robots}
-    va = sc.speed.va_hat
-    t = ts.t
+    run = load_run(run_dir)
     out: list[Path] = []
-
-    def save(fig, name: str) -> None:
-        fig.tight_layout()
-        p = d / name
-        fig.savefig(p, dpi=110)
+    for name in figure_names(run):
+        fig = DRAW[name](run)
+        if name != "summary.png":
+            fig.tight_layout()
+        p = run.dir / name
+        fig.savefig(p, dpi=110, bbox_inches="tight")
         plt.close(fig)
         out.append(p)
-
-    # Fig. 3: trajectories over their paths
-    fig, ax = plt.subplots(figsize=(6.5, 6.5))
-    s_hi = np.nanmax(ts["s"], axis=0)
-    s_lo = np.nanmin(ts["s"], axis=0)
-    for i, robot in enumerate(ts.robots):
-        j = sc.topology.index.get(robot)
-        if j is not None:
-            ss = np.linspace(min(s_lo[i], 0.0), s_hi[i], 2000)
-            f = PathSet([sc.robots[j].path]).frame(ss)
-            ax.plot(f.px, f.py, color="0.75", lw=3, zorder=1)
-        line, = ax.plot(ts["x"][:, i], ts["y"][:, i], lw=1.2, label=robot, zorder=2)
-        ok = ~np.isnan(ts["x"][:, i])
-        if ok.any():
-            k0 = np.argmax(ok)
-            ax.plot(ts["x"][k0, i], ts["y"][k0, i], "o", color=line.get_color(), zorder=3)
-    ax.set_aspect("equal")
-    ax.set_xlabel("X (m)")
-    ax.set_ylabel("Y (m)")
-    ax.set_title(f"{sc.name}: trajectories (grey: paths; o: start)")
-    ax.legend(loc="best", fontsize=8)
-    save(fig, FIGURES[0])
-
-    # Fig. 4: speeds
-    fig, ax = plt.subplots(figsize=(7, 4))
-    for i, robot in enumerate(ts.robots):
-        ax.plot(t, ts["v"][:, i], label=f"v {robot}")
-        ax.plot(t, np.full_like(t, lam.get(robot, np.nan) * va), "--", color="0.6", lw=0.8)
-    ax.axhline(sc.speed.vmin_mps, color="r", lw=0.6, ls=":")
-    ax.axhline(sc.speed.vmax_mps, color="r", lw=0.6, ls=":", label="vmin, vmax")
-    ax.set_xlabel("t (s)")
-    ax.set_ylabel("v (m/s)")
-    ax.set_title("speeds (dashed: lambda_i * va_hat)")
-    ax.legend(fontsize=8, ncol=2)
-    save(fig, FIGURES[1])
-
-    # Fig. 5: normalised path-parameter errors gamma_i - mean(gamma)
-    fig, ax = plt.subplots(figsize=(7, 4))
-    g = ts["gamma"]
-    with np.errstate(all="ignore"):
-        mean = np.nanmean(g, axis=1)
-    for i, robot in enumerate(ts.robots):
-        ax.plot(t, g[:, i] - mean, label=robot)
-    ax.set_xlabel("t (s)")
-    ax.set_ylabel("gamma_i - mean gamma")
-    ax.set_title("normalised path-parameter errors")
-    ax.legend(fontsize=8)
-    save(fig, FIGURES[2])
-
-    # Fig. 6: normalised speed errors v_i / lambda_i - va_hat
-    fig, ax = plt.subplots(figsize=(7, 4))
-    for i, robot in enumerate(ts.robots):
-        ax.plot(t, ts["v"][:, i] / lam.get(robot, np.nan) - va, label=robot)
-    ax.set_xlabel("t (s)")
-    ax.set_ylabel("v_i / lambda_i - va_hat")
-    ax.set_title("normalised speed errors")
-    ax.legend(fontsize=8)
-    save(fig, FIGURES[3])
-
-    # Fig. 7: Lyapunov function V2 of eq. (10), log scale
-    fig, ax = plt.subplots(figsize=(7, 4))
-    for i, robot in enumerate(ts.robots):
-        ax.semilogy(t, np.maximum(ts["V2"][:, i], 1e-300), label=robot)
-    ax.set_xlabel("t (s)")
-    ax.set_ylabel("V2")
-    ax.set_title("path-following Lyapunov function V2, eq. (10)")
-    ax.legend(fontsize=8)
-    save(fig, FIGURES[4])
     return out
