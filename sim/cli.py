@@ -10,6 +10,7 @@ from typing import Sequence
 
 from agent.zconfig import DEFAULT_ROUTER
 from sim.args import positive, robot_seconds
+from sim.fleet.live import DEFAULT_LIVE, host_port
 from sim.results.summary import summary_line
 from topology.fields import InputError, Problem
 
@@ -148,7 +149,7 @@ def cmd_record(args: argparse.Namespace) -> int:
     from sim.fleet.recorder import run_recorder
 
     return run_recorder(args.fleet, list(args.connect or ()), args.out, mode=args.mode, listen=list(args.listen or ()),
-                        connect_retry=args.connect_retry)
+                        connect_retry=args.connect_retry, scenario=args.scenario)
 
 
 def cmd_up(args: argparse.Namespace) -> int:
@@ -166,7 +167,15 @@ def cmd_up(args: argparse.Namespace) -> int:
         raise InputError([Problem("pathsync up", "", PEER_MODE_MESSAGE)])
     opts = FleetOptions(time_scale=args.time_scale, duration_s=args.duration, mode=args.mode, port=args.port,
                         late_s=late, compare_sim=not args.no_compare, publish_rate_hz=args.publish_rate,
-                        compensate_delay=args.compensate_delay, stagger=args.stagger, secure=args.secure)
+                        compensate_delay=args.compensate_delay, stagger=args.stagger, secure=args.secure,
+                        live=args.live)
+    if args.live:
+        try:
+            host_port(args.live)
+        except argparse.ArgumentTypeError as exc:
+            raise InputError([Problem("pathsync up", "--live", str(exc))]) from None
+    if args.live and (args.secure or args.mode == "peer"):
+        raise InputError([Problem("pathsync up", "--live", "works in client mode without --secure only")])
     from sim.fleet.secure import SecureError
 
     try:
@@ -179,6 +188,12 @@ def cmd_up(args: argparse.Namespace) -> int:
         return 1
     print(summary_line(d, metrics))
     return 0 if complete else 130
+
+
+def cmd_live(args: argparse.Namespace) -> int:
+    from sim.fleet.live import run_live
+
+    return run_live(args.fleet, list(args.connect or ()), args.listen, scenario=args.scenario, mode=args.mode)
 
 
 def cmd_export(args: argparse.Namespace) -> int:
@@ -245,6 +260,8 @@ def build_parser() -> argparse.ArgumentParser:
     rc.add_argument("--mode", choices=("client", "peer"), default="client")
     rc.add_argument("--out", required=True, help="the .mcap file to write")
     rc.add_argument("--connect-retry", action="store_true", help="wait, retrying, until a --connect endpoint answers")
+    rc.add_argument("--scenario", help="also record the Foxglove scene of this scenario's fleet (default: the "
+                                       "scenario.toml beside --out, if any)")
     rc.set_defaults(func=cmd_record)
 
     u = sub.add_parser("up", help="run the fleet: router, recorder and one process per robot")
@@ -269,7 +286,18 @@ def build_parser() -> argparse.ArgumentParser:
     u.add_argument("--secure", action="store_true",
                    help="per-process Zenoh credentials, default-deny access control at the router, TLS links "
                         "(client mode only)")
+    u.add_argument("--live", nargs="?", const=DEFAULT_LIVE, metavar="HOST:PORT",
+                   help=f"serve the fleet to Foxglove over WebSocket (`pathsync live`; default {DEFAULT_LIVE})")
     u.set_defaults(func=cmd_up)
+
+    lv = sub.add_parser("live", help="serve a fleet's scene, plots and events to Foxglove (started by `up --live`)")
+    lv.add_argument("--fleet", required=True)
+    lv.add_argument("--connect", action="append", metavar="ENDPOINT")
+    lv.add_argument("--mode", choices=("client", "peer"), default="client")
+    lv.add_argument("--listen", type=host_port, default=DEFAULT_LIVE, metavar="HOST:PORT",
+                    help=f"the WebSocket server's address (default {DEFAULT_LIVE})")
+    lv.add_argument("--scenario", help="the fleet's scenario: its paths are drawn in the scene")
+    lv.set_defaults(func=cmd_live)
 
     e = sub.add_parser("export", help="derive timeseries.csv from a recording.mcap")
     e.add_argument("recording")

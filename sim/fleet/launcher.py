@@ -82,6 +82,7 @@ class FleetOptions:
     compensate_delay: bool = False
     stagger: bool = False  # robot i of N ticks at n dt + (i / N) dt / 2: not all at once
     secure: bool = False  # per-process credentials, the router's access control and TLS (sim.fleet.secure)
+    live: str | None = None  # HOST:PORT of the Foxglove live view (sim.fleet.live), or None for none
 
 
 @dataclass
@@ -239,6 +240,11 @@ class Launcher:
             recorder = await self.spawn("recorder", "recorder", _cmd(
                 "record", "--fleet", sc.fleet, "--out", str(out / "recording.mcap"), *rec_args), logs / "recorder.log")
             await self.wait_for_file_line(logs / "recorder.log", "recorder ready", recorder)
+            if opts.live and router is not None:  # the Foxglove live view: one more listener, like the recorder
+                from sim.fleet.live import live_args
+
+                await self.spawn("live", "live", _cmd(*live_args(sc.fleet, opts.live, scenario_file, router_ep)),
+                                 logs / "live.log")
             peer_ports = {r: free_port() for r in sc.robot_ids} if peer else {}
             with zenoh.open(monitor_conf) as session:
                 # the progress line needs only the latest telemetry: a ring, drained at each refresh

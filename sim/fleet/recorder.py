@@ -1,7 +1,12 @@
 """The fleet recorder: every s message, telemetry sample, liveliness change and event, into recording.mcap.
 
 It subscribes to `pathsync/<fleet>/**` and to the fleet's liveliness tokens and
-writes JSON-schema channels (Foxglove opens them).  Samples wait in Zenoh's FIFO
+writes JSON-schema channels (Foxglove opens them).  Given the scenario (`--scenario`, by
+default the scenario.toml beside the output file, which the launcher writes first), it
+also writes the Foxglove scene of `sim.fleet.scene`: /scene (foxglove.SceneUpdate,
+protobuf), /robots/<id>/plot (JSON) and /log (foxglove.Log, protobuf), from the latest
+telemetry every SCENE_S, so a file opened later shows what `pathsync live` shows.
+Samples wait in Zenoh's FIFO
 and the event loop drains them every DRAIN_S; liveliness changes come through a
 callback that hands them to the loop.  The open chunk is flushed to the file
 every FLUSH_S, so a SIGKILL loses at most that.
@@ -33,6 +38,8 @@ QUEUE = 1 << 16  # samples Zenoh holds for the recorder between two drains
 _U32 = 2**32
 _U63 = 2**63 - 1
 MAX_RECORDED_BYTES = 64 * 1024
+SCENE_S = 0.1  # wall seconds between two scene updates in the file (10 Hz)
+PATHS_S = 2.0  # the static paths again, so that a reader who seeks finds them soon
 
 S_SCHEMA = {"title": "pathsync.S", "type": "object", "properties": {
     "id": {"type": "string"}, "seq": {"type": "integer"}, "s": {"type": "number"}, "t": {"type": "number"}}}
@@ -92,6 +99,11 @@ class Recorder:
         self.counts: Counter = Counter()
         self.last_flush = time.monotonic()
         self.epoch_payload = b""
+        self.scene: SceneChannels | None = None
+
+    def add_scene(self, sc) -> None:
+        """Also write the Foxglove scene of this scenario's fleet (needs the foxglove SDK's messages)."""
+        self.scene = SceneChannels(self, sc)
 
     def channel(self, topic: str, kind: str) -> int:
         cid = self.channels.get(topic)
@@ -155,6 +167,11 @@ class Recorder:
                        log_ns)
             return
         self.write(key, kind, obj, log_ns)
+        if self.scene is not None:
+            if kind == "telemetry":
+                self.scene.latest[rest[0]] = obj
+            else:
+                self.scene.log(obj, log_ns)
 
     def on_alive(self, key: str, alive: bool, log_ns: int) -> None:
         self.write(self.prefix + "alive", "alive", {"robot": robot_of_key(key), "alive": alive}, log_ns)
@@ -168,8 +185,78 @@ class Recorder:
         self.fh.flush()
 
 
+class SceneChannels:
+    """The Foxglove scene channels of one recording, written through the recorder's MCAP writer."""
+
+    def __init__(self, rec: Recorder, sc) -> None:
+        from sim.fleet import scene
+
+        m = scene._m()
+        self.rec, self.scene, self.order = rec, scene, [r.id for r in sc.robots]
+        self.points = scene.path_points(sc)
+        self.latest: dict[str, dict[str, Any]] = {}
+        self.written: dict[str, Any] = {}
+        self.last_ns = 0
+        self.paths_ns = 0
+        w = rec.w
+
+        def proto(cls) -> int:
+            sch = cls.get_schema()
+            return w.register_schema(name=sch.name, encoding=sch.encoding, data=bytes(sch.data))
+
+        self.scene_ch = w.register_channel(topic=scene.SCENE_TOPIC, message_encoding="protobuf",
+                                           schema_id=proto(m.SceneUpdate))
+        self.log_ch = w.register_channel(topic=scene.LOG_TOPIC, message_encoding="protobuf", schema_id=proto(m.Log))
+        plot = w.register_schema(name="pathsync.Plot", encoding="jsonschema", data=json.dumps(scene.PLOT_SCHEMA).encode())
+        self.plot_ch = {r: w.register_channel(topic=scene.plot_topic(r), message_encoding="json", schema_id=plot)
+                        for r in self.order}
+
+    def _add(self, cid: int, data: bytes, log_ns: int, kind: str) -> None:
+        self.rec.seq[cid] += 1
+        self.rec.w.add_message(channel_id=cid, log_time=log_ns, data=data, publish_time=log_ns,
+                               sequence=self.rec.seq[cid] % _U32)
+        self.rec.counts[kind] += 1
+
+    def log(self, event: dict[str, Any], log_ns: int) -> None:
+        self._add(self.log_ch, self.scene.log_message(event, log_ns).encode(), log_ns, "scene_log")
+
+    def tick(self, log_ns: int, *, force: bool = False) -> None:
+        """A scene update and the plot samples of what changed, at most every SCENE_S (unless forced)."""
+        if log_ns - self.last_ns < SCENE_S * 1e9 and not force:
+            return
+        self.last_ns = log_ns
+        if log_ns - self.paths_ns >= PATHS_S * 1e9:
+            self.paths_ns = log_ns
+            self._add(self.scene_ch, self.scene.paths_update(self.points, self.order, log_ns).encode(), log_ns,
+                      "scene")
+        fresh = {r: t for r, t in self.latest.items() if self.written.get(r) is not t}
+        if not fresh:
+            return
+        self.written.update(fresh)
+        self._add(self.scene_ch, self.scene.robots_update(self.latest, self.order, log_ns).encode(), log_ns, "scene")
+        for robot, row in self.scene.plot_samples(self.latest).items():
+            if robot in fresh and robot in self.plot_ch:
+                self._add(self.plot_ch[robot], json.dumps(row, separators=(",", ":")).encode(), log_ns, "scene_plot")
+
+
+def load_scene_scenario(out: str, scenario: str | None):
+    """The scenario whose scene to record: `scenario`, else the scenario.toml beside `out`; None when there is
+    none or the foxglove SDK is missing (the JSON channels are recorded all the same)."""
+    path = scenario or os.path.join(os.path.dirname(os.path.abspath(out)), "scenario.toml")
+    if not os.path.isfile(path):
+        return None
+    try:
+        import foxglove.messages  # noqa: F401
+    except ImportError:
+        print("recorder: foxglove-sdk is not installed: no scene channels", file=sys.stderr)
+        return None
+    from sim.scenario import load_scenario
+
+    return load_scenario(path)
+
+
 def run_recorder(fleet: str, connect: list[str], out: str, *, mode: str = "client", listen: list[str] | None = None,
-                 connect_retry: bool = False) -> int:
+                 connect_retry: bool = False, scenario: str | None = None) -> int:
     import zenoh
 
     die_with_parent()
@@ -183,8 +270,11 @@ def run_recorder(fleet: str, connect: list[str], out: str, *, mode: str = "clien
         stop = asyncio.Event()
         for sig in (signal.SIGTERM, signal.SIGINT):
             loop.add_signal_handler(sig, stop.set)
+        sc = load_scene_scenario(out, scenario)
         with open(out, "wb") as fh:
             rec = Recorder(fleet, fh)
+            if sc is not None:
+                rec.add_scene(sc)
 
             def on_alive(sample: zenoh.Sample) -> None:
                 try:
@@ -210,9 +300,13 @@ def run_recorder(fleet: str, connect: list[str], out: str, *, mode: str = "clien
                     except asyncio.TimeoutError:
                         pass
                     drain()
+                    if rec.scene is not None:
+                        rec.scene.tick(time.time_ns())
                     if time.monotonic() - rec.last_flush >= FLUSH_S:
                         rec.flush()
                 drain()
+                if rec.scene is not None:
+                    rec.scene.tick(time.time_ns(), force=True)  # the last positions
                 sub.undeclare()
                 live.undeclare()
             await asyncio.sleep(0)  # liveliness changes already handed over are written before the file closes
