@@ -184,6 +184,18 @@ class Launcher:
         while (sample := self.telemetry_sub.try_recv()) is not None:
             self.on_telemetry(robot_of_key(str(sample.key_expr)), sample.payload.to_bytes())
 
+    def show_table(self, end_s: float) -> None:
+        """On a TTY: the live table of sim.fleet.dashboard, about 4 times a second."""
+        from sim.fleet import dashboard
+
+        now = time.monotonic()
+        if now - getattr(self, "_table_at", 0.0) >= dashboard.REFRESH_S:
+            self._table_at = now
+            self.drain_telemetry()
+            deg = dict(zip(self.sc.topology.robots, (int(d) for d in self.sc.topology.degree())))
+            sys.stderr.write(dashboard.frame(dashboard.render(self.latest, self.alive, self.sc.robot_ids, deg, end_s)))
+            sys.stderr.flush()
+
     def progress_line(self, end_s: float) -> str:
         self.drain_telemetry()
         ts = [m.get("t", 0.0) for m in self.latest.values() if isinstance(m.get("t"), (int, float))]
@@ -402,8 +414,7 @@ class Launcher:
                         self.interrupted = "agents overran their duration"
                         break
                     if opts.progress and sys.stderr.isatty():
-                        sys.stderr.write(self.progress_line(duration))
-                        sys.stderr.flush()
+                        self.show_table(duration)
                     wait = 0.1
                     if changes:  # be on time for the next node fault
                         wait = max(0.0, min(wait, epoch + changes[0].t / opts.time_scale - time.time()))
