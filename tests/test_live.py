@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import asyncio
 import base64
+import io
 import json
 import math
 import struct
@@ -218,3 +219,75 @@ def test_up_live_bad_options(tmp_path, extra, message):
     res = subprocess.run(pathsync("up", PAPER, "--out", str(tmp_path / "x"), *extra), cwd=REPO, capture_output=True,
                          text=True, timeout=60)
     assert res.returncode == 2 and res.stderr.strip() == message and "Traceback" not in res.stderr
+
+
+def test_the_shipped_layout_is_up_to_date_and_names_the_recorded_topics():
+    from sim.fleet.layout import foxglove_layout
+    from sim.fleet.scene import PLOT_FIELDS, plot_topic
+
+    shipped = (REPO / "docs" / "foxglove-layout.json").read_text()
+    assert shipped == foxglove_layout(ROBOTS, centre=(0.0, 5.0)), "regenerate: python -m sim.fleet.layout scenarios/paper.toml"
+    panels = []
+
+    def walk(node):
+        if isinstance(node, dict):
+            if node.get("type") == "panel":
+                panels.append(node)
+            for v in node.values():
+                walk(v)
+        elif isinstance(node, list):
+            for v in node:
+                walk(v)
+
+    walk(json.loads(shipped))
+    kinds = sorted(p["panelType"] for p in panels)
+    assert kinds == ["Log", "Plot", "Plot", "Plot", "ThreeDee"]
+    (three,) = [p for p in panels if p["panelType"] == "ThreeDee"]
+    assert three["config"]["topics"] == {"/scene": {"visible": True}} and three["config"]["followTf"] == "world"
+    (log,) = [p for p in panels if p["panelType"] == "Log"]
+    assert log["config"]["topicToRender"] == "/log"
+    values = [s["value"] for p in panels if p["panelType"] == "Plot" for s in p["config"]["paths"]]
+    assert values and all(v.rsplit(".", 1)[0] in {plot_topic(r) for r in ROBOTS} and v.rsplit(".", 1)[1] in PLOT_FIELDS
+                          for v in values)
+
+
+def test_the_recorder_writes_the_scene_of_the_telemetry_it_receives():
+    """The recorder's scene channels in memory, from hand-made telemetry: what the file says is what came in."""
+    import msgpack
+
+    from sim.fleet.recorder import Recorder
+    from sim.scenario import load_scenario
+
+    buf = io.BytesIO()
+    rec = Recorder("paper", buf)
+    rec.add_scene(load_scenario(REPO / PAPER))
+    sent = {}
+    for k, r in enumerate(ROBOTS):
+        sent[r] = {"id": r, "seq": 10 + k, "t": 0.2, "x": 1.5 * k, "y": -2.0 + k, "psi": 0.1 * k - 3.0, "s": 0.4,
+                   "gamma": 0.01 * k, "x1": 0.0, "y1": 0.1, "psi1": 0.0, "v": 2.0, "vd": 2.1}
+        rec.on_sample(f"pathsync/paper/{r}/telemetry", msgpack.packb(sent[r]), 1_000_000_000)
+    rec.on_sample("pathsync/paper/events", msgpack.packb({"t": 0.2, "kind": "crash", "robot": "r2", "detail": "SIGKILL",
+                                                          "by": "launcher"}), 1_000_000_000)
+    rec.scene.tick(2_000_000_000)
+    rec.scene.tick(2_050_000_000)  # within SCENE_S and nothing new: no second update
+    rec.finish()
+    buf.seek(0)
+    scenes, logs, plots = [], [], {}
+    for schema, channel, msg in make_reader(buf).iter_messages():
+        if channel.topic == "/scene":
+            scenes.append(message_class(schema.data, schema.name).FromString(msg.data))
+        elif channel.topic == "/log":
+            logs.append(message_class(schema.data, schema.name).FromString(msg.data))
+        elif channel.topic.startswith("/robots/"):
+            plots[channel.topic] = json.loads(msg.data)
+    assert len(scenes) == 2 and [e.id for e in scenes[0].entities] == ["paths"]
+    assert [len(ln.points) for ln in scenes[0].entities[0].lines] == [399] * 4  # closed circles: a line loop each
+    robots = robots_of(scenes[1])
+    assert set(robots) == set(ROBOTS)
+    for r, got in robots.items():
+        assert (got["x"], got["y"], got["seq"], got["t"]) == (sent[r]["x"], sent[r]["y"], sent[r]["seq"], sent[r]["t"])
+        assert math.isclose(got["psi"], sent[r]["psi"], abs_tol=1e-12)
+    (formation,) = [e for e in scenes[1].entities if e.id == "formation"]
+    assert [(p.x, p.y) for p in formation.lines[0].points] == [(sent[r]["x"], sent[r]["y"]) for r in ROBOTS]
+    assert [m.message for m in logs] == ["[t = 0.20 s] crash r2: SIGKILL"]
+    assert plots["/robots/r3/plot"]["gamma_minus_mean"] == pytest.approx(0.02 - 0.015)
