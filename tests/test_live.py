@@ -130,7 +130,7 @@ def test_a_live_client_sees_the_four_robots_where_their_telemetry_puts_them(live
     rec = read_recording(out / "recording.mcap")
     tel = {r: {s["seq"]: s for s in rec.telemetry[r]} for r in ROBOTS}
     full = [(log_ns, rx_ns, robots_of(u)) for log_ns, rx_ns, u in updates if len(robots_of(u)) == 4]
-    assert len(full) >= 20, f"{len(full)} scene updates with 4 robots in 4 s (15 Hz expected)"
+    assert len(full) >= 20, f"{len(full)} scene updates with 4 robots in 4 s (10 Hz expected)"
     for log_ns, rx_ns, robots in full:
         assert set(robots) == set(ROBOTS)
         assert abs(rx_ns - log_ns) < 1e9  # received while the fleet runs, not replayed later
@@ -142,8 +142,8 @@ def test_a_live_client_sees_the_four_robots_where_their_telemetry_puts_them(live
             assert got["label"] == r and got["frame"] == "world"
             times.append(got["t"])
         # one update holds each robot's latest sample: they are of the same moment, give or take what
-        # 1/15 s of wall time at time scale 5 and the telemetry period allow
-        assert max(times) - min(times) < 5 / 15 + 0.1, times
+        # 1/10 s of wall time at time scale 5 and the telemetry period allow
+        assert max(times) - min(times) < 5 / 10 + 0.1, times
     # the robots move: later updates show later simulated times
     assert full[-1][2]["r1"]["t"] > full[0][2]["r1"]["t"] + 5.0
     assert len(plots) >= 20 and {"t", "s", "gamma_minus_mean", "v", "vd", "x1", "y1", "psi1"} <= set(plots[-1])

@@ -22,7 +22,7 @@ from typing import Any
 import msgpack
 
 DEFAULT_LIVE = "127.0.0.1:8765"
-RATE_HZ = 15.0
+RATE_HZ = 10.0  # publications per second of wall time: plenty for a live view, and half the cost of 20
 PATHS_S = 2.0  # the static paths are sent again this often, for clients that join late
 RING = 1024  # telemetry samples held between two publications (only the latest per robot is used)
 
