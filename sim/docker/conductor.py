@@ -37,8 +37,8 @@ from typing import Any
 
 import msgpack
 
-from agent.messages import epoch_key, robot_of_key
-from agent.process import PARENT_ENV
+from agent.messages import done_key, epoch_key, robot_of_key
+from agent.lifetime import PARENT_ENV
 from agent.zconfig import EXTRA_ENV, zenoh_config
 from sim.args import positive
 from sim.results import rundir
@@ -58,10 +58,6 @@ OUTPUTS = ("recording.mcap", "timeseries.csv", "events.csv", "metrics.json", "me
 
 class RunError(RuntimeError):
     """The compose fleet could not be run."""
-
-
-def done_key(fleet: str) -> str:
-    return f"pathsync/{fleet}/done"
 
 
 def read_host_faults(d: Path) -> list[tuple[float, str, str, str]]:
@@ -209,7 +205,8 @@ def finalize(sc: Scenario, d: Path, launch: dict[str, Any], started_unix: float)
     if ts.t.size:
         metrics["difference_from_sim"] = compare_with_sim(sc, ts, sc.duration_s)
     rundir.write_json(d / "metrics.json", metrics)
-    faults = {"seed": sc.seed, "table": sc.faults, "node_faults": [list(e) for e in host]} if sc.faults else None
+    faults = ({"seed": sc.seed, "table": sc.faults.raw, "node_faults": [list(e) for e in host]}
+              if sc.faults is not None else None)
     rundir.write_json(d / "meta.json", rundir.meta(sc, kind="compose", started_unix=started_unix,
                                                    wall_time_s=time.time() - started_unix, faults=faults, **launch,
                                                    recording={"messages": rec.messages, "truncated": rec.truncated}))
