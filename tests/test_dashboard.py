@@ -59,3 +59,46 @@ def test_any_telemetry_renders_one_line_per_robot(latest, alive):
     assert len(lines) == 2 + len(ORDER)
     assert [ln.split()[0] for ln in lines[2:]] == list(ORDER)
     assert "nan" not in "".join(lines).lower()  # missing or non-finite numbers read "-"
+
+
+def test_up_on_a_tty_draws_the_table_and_on_a_pipe_the_plain_lines(tmp_path):
+    """A real paper fleet (time scale 10, 20 simulated s) with stderr on a pseudo-terminal. Heavy-run lock."""
+    import os
+    import pty
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    from sim.fleet.dashboard import HOME_CLEAR
+
+    repo = Path(__file__).resolve().parent.parent
+    master, slave = pty.openpty()
+    p = subprocess.Popen([sys.executable, "-m", "sim.cli", "up", "scenarios/paper.toml", "--out", str(tmp_path / "run"),
+                          "--time-scale", "10", "--duration", "20", "--no-compare"], cwd=repo, stdout=subprocess.PIPE,
+                         stderr=slave, stdin=subprocess.DEVNULL)
+    os.close(slave)
+    chunks = []
+    try:
+        while True:
+            try:
+                data = os.read(master, 65536)
+            except OSError:  # EIO: every writer has closed the terminal
+                break
+            if not data:
+                break
+            chunks.append(data)
+        stdout, _ = p.communicate(timeout=120)
+    finally:
+        os.close(master)
+        if p.poll() is None:
+            p.kill()
+    assert p.returncode == 0
+    assert stdout.decode().startswith(f"wrote {tmp_path / 'run'}: final spread")  # stdout is a pipe: plain lines
+    frames = [f for f in b"".join(chunks).decode(errors="replace").split(HOME_CLEAR) if "robot" in f]
+    assert len(frames) >= 5, len(frames)  # about 4 a second over 2 s of wall time
+    last = frames[-1].replace("\r\n", "\n").splitlines()
+    assert last[1].split() == ["robot", "s", "v", "vd", "nbrs", "drops", "misses"]
+    assert [ln.split()[0] for ln in last[2:6]] == ["r1", "r2", "r3", "r4"]
+    assert "alive 4/4" in last[0] and all(ln.split()[4] == "2/2" for ln in last[2:6])
+    t = float(last[0].split()[2])
+    assert 15.0 <= t <= 20.5

@@ -127,7 +127,7 @@ def test_link_cuts_are_shaded_from_the_cut_and_uncut_events(runs):
 
 def test_link_fault_windows_come_from_the_faults_table(runs):
     run = load_run(runs["delay"])
-    table = run.sc.faults["delay"][0]
+    table = run.sc.faults.raw["delay"][0]
     w = [w for w in fault_marks(run).windows if w.kind == "delay"]
     assert [(x.start_s, x.end_s) for x in w] == [(table.get("start_s", 0.0),
                                                    min(table.get("end_s", np.inf), float(run.ts.t[-1])))]

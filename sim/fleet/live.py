@@ -113,7 +113,7 @@ def run_live(fleet: str, connect: list[str], listen: tuple[str, int], *, scenari
     import foxglove
     import zenoh
 
-    from agent.process import die_with_parent
+    from agent.lifetime import die_with_parent
     from agent.zconfig import zenoh_config
 
     die_with_parent()

@@ -11,7 +11,6 @@ reader (and the tests) can find them.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -24,7 +23,9 @@ LINE_STYLE = {"crash": ("k", "-"), "restart": ("k", "-."), "pause": ("0.3", "--"
 WINDOW_COLOUR = {"down": "tab:red", "paused": "tab:orange", "cut": "tab:purple", "delay": "tab:blue",
                  "loss": "tab:brown", "gilbert_elliott": "tab:brown", "duplicate": "tab:cyan",
                  "reorder": "tab:cyan"}
-TABLE_WINDOWS = ("delay", "loss", "gilbert_elliott", "duplicate", "reorder")
+# link faults that log no start or end: their windows come from the fault plan (kind -> FaultSchedule field)
+TABLE_WINDOWS = {"delay": "delays", "loss": "losses", "gilbert_elliott": "bursts", "duplicate": "duplicates_",
+                 "reorder": "reorders"}
 LIFE_COLOUR = {"up": "tab:green", "paused": "tab:orange", "down": "tab:red"}
 
 
@@ -80,16 +81,14 @@ def fault_marks(run: Run) -> FaultMarks:
         else:
             marks.windows.append(Window(t0, t_end, state, who))
     marks.windows += [Window(a, b, "cut", "links") for a, b in _union(cuts)]
-    faults = run.sc.faults or {}
-    for kind in TABLE_WINDOWS:
-        entries = faults.get(kind) or []
-        for f in entries if isinstance(entries, list) else []:
-            if not isinstance(f, dict):
-                continue
-            a = float(f.get("start_s", 0.0))
-            b = min(float(f.get("end_s", math.inf)), t_end)
-            who = f.get("link") or f.get("links") or "all"
-            marks.windows.append(Window(a, b, kind, who if isinstance(who, str) else ",".join(map(str, who))))
+    plan = run.sc.faults  # the scenario's fault plan (agent.faults.FaultSchedule), or None
+    for kind, attr in TABLE_WINDOWS.items():
+        for f in getattr(plan, attr, ()) if plan is not None else ():
+            links = getattr(getattr(f, "links", None), "links", None)
+            who = "all" if links is None else ", ".join(f"{a}->{b}" for a, b in sorted(links))
+            a, b = float(f.window.start_s), min(float(f.window.end_s), t_end)
+            if b > a:
+                marks.windows.append(Window(a, b, kind, who if len(who) < 40 else f"{len(links)} links"))
     return marks
 
 
