@@ -156,7 +156,7 @@ def draw_up_down(ax, run: Run) -> None:
     handles, names = ax.get_legend_handles_labels()
     uniq = dict(zip(names, handles))
     ax.legend([uniq[k] for k in LIFE_COLOUR if k in uniq], [k for k in LIFE_COLOUR if k in uniq], fontsize=8,
-              loc="upper right", ncol=3)
+              loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0)
 
 
 def fig_up_down(run: Run):

@@ -42,8 +42,10 @@ def metric_rows(run: Run) -> list[tuple[str, str]]:
     diff = m.get("difference_from_sim")
     if isinstance(diff, dict):
         rows.append(("spread: fleet - sim", _g(diff.get("final_spread_difference", diff.get("spread")), ".2e")))
-    nodes = [e for e in fault_marks(run).lines]
-    rows.append(("node faults", ", ".join(f"{e.kind} {e.robot} {e.t:g} s" for e in nodes[:4]) or "none"))
+    nodes = fault_marks(run).lines
+    rows += [("node fault", f"{e.kind} {e.robot} at {e.t:.4g} s") for e in nodes[:6]] or [("node faults", "none")]
+    if len(nodes) > 6:
+        rows.append(("node faults", f"... {len(nodes) - 6} more"))
     return rows
 
 
