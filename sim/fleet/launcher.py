@@ -190,7 +190,7 @@ class Launcher:
         if now - getattr(self, "_table_at", 0.0) >= dashboard.REFRESH_S:
             self._table_at = now
             self.drain_telemetry()
-            deg = dict(zip(self.sc.topology.robots, (int(d) for d in self.sc.topology.degree())))
+            deg = dict(zip(self.sc.topology.robots, (int(d) for d in self.sc.topology.degree)))
             sys.stderr.write(dashboard.frame(dashboard.render(self.latest, self.alive, self.sc.robot_ids, deg, end_s)))
             sys.stderr.flush()
 
