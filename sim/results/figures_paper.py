@@ -194,7 +194,7 @@ def fig_lyapunov(run: Run):
         ax.semilogy(run.ts.t, np.maximum(run.ts["V2"][:, i], 1e-300), color=colour(i), label=robot)
     draw_faults(ax, fault_marks(run))
     ax.set_xlabel("t (s)")
-    ax.set_ylabel("V2 (m^2 + (m/s)^2, m = 1)")
+    ax.set_ylabel(r"$V_2 = (x_1^2 + y_1^2 + (\psi_1 - \delta)^2 + e^2) / 2$" "\n(m$^2$, rad$^2$, rad$^2$/s$^2$ summed)")
     ax.set_title("path-following Lyapunov function V2, eq. (10)")
     ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0)
     return fig
