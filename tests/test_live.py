@@ -291,3 +291,19 @@ def test_the_recorder_writes_the_scene_of_the_telemetry_it_receives():
     assert [(p.x, p.y) for p in formation.lines[0].points] == [(sent[r]["x"], sent[r]["y"]) for r in ROBOTS]
     assert [m.message for m in logs] == ["[t = 0.20 s] crash r2: SIGKILL"]
     assert plots["/robots/r3/plot"]["gamma_minus_mean"] == pytest.approx(0.02 - 0.015)
+
+
+def test_live_on_a_port_in_use_says_so_in_one_line():
+    import socket
+    import sys
+
+    with socket.socket() as busy:
+        busy.bind(("127.0.0.1", 0))
+        busy.listen()
+        port = busy.getsockname()[1]
+        res = subprocess.run([sys.executable, "-m", "sim.cli", "live", "--fleet", "x", "--connect",
+                              f"tcp/127.0.0.1:{free_port()}", "--listen", f"127.0.0.1:{port}"], cwd=REPO,
+                             capture_output=True, text=True, timeout=60)
+    assert res.returncode == 1
+    assert res.stderr.startswith(f"pathsync live: cannot listen on 127.0.0.1:{port}: ") and "Traceback" not in res.stderr
+    assert res.stderr.count("\n") == 1

@@ -117,6 +117,11 @@ def run_live(fleet: str, connect: list[str], listen: tuple[str, int], *, scenari
     from agent.zconfig import zenoh_config
 
     die_with_parent()
+    # a light receiver (a few hundred telemetry samples a second): the robots' one-worker Zenoh runtime is
+    # enough, and it keeps Zenoh's idle threads from costing the fleet's cores (ZENOH_RUNTIME still wins)
+    from agent.process import AGENT_ZENOH_RUNTIME
+
+    os.environ.setdefault("ZENOH_RUNTIME", AGENT_ZENOH_RUNTIME)
     sc = None
     if scenario:
         from sim.scenario import load_scenario
@@ -130,7 +135,11 @@ def run_live(fleet: str, connect: list[str], listen: tuple[str, int], *, scenari
             loop.add_signal_handler(sig, stop.set)
         ctx = foxglove.Context()
         host, port = listen
-        server = foxglove.start_server(name=f"pathsync {fleet}", host=host, port=port, context=ctx)
+        try:
+            server = foxglove.start_server(name=f"pathsync {fleet}", host=host, port=port, context=ctx)
+        except Exception as exc:  # the SDK raises its own error types; the fleet runs on without a live view
+            print(f"pathsync live: cannot listen on {host}:{port}: {exc}", file=sys.stderr)
+            return 1
         view = LiveView(fleet, ctx, sc)
         conf = zenoh_config(mode, connect=connect)
         try:
