@@ -16,6 +16,11 @@ N holds real time when
     deterministic simulator reaches on the same scenario.
 Each agent also reports how late its ticks started (p50, p99, max, in wall ms).
 
+With --live, the fleet also runs `pathsync up --live` (the Foxglove live view, its own
+process) and a Foxglove WebSocket client in this process subscribes to every channel it
+advertises, as Foxglove would: the live view's CPU is then reported (live%) beside the
+fleet's total, to compare with a run without --live.
+
 Prints a table, then one JSON line: {"largest_n_real_time": N, "machine": ..., "runs": {N: {...}}}.
 The smallest size for CI: --sizes 4 --duration 5.
 """
@@ -29,7 +34,9 @@ import platform
 import re
 import subprocess
 import sys
+import socket
 import tempfile
+import threading
 import time
 from pathlib import Path
 
@@ -62,9 +69,70 @@ def tree(root: int) -> list[int]:
     return out
 
 
-def run_one(n: int, duration_s: float, mode: str, workdir: Path, extra: list[str], env: dict[str, str]) -> dict:
+class LiveClient(threading.Thread):
+    """A Foxglove WebSocket client that subscribes to every advertised channel and counts what arrives."""
+
+    def __init__(self, port: int) -> None:
+        super().__init__(daemon=True)
+        self.port, self.messages, self.bytes, self.error = port, 0, 0, ""
+        self.done = threading.Event()
+
+    def run(self) -> None:
+        import asyncio
+
+        try:
+            asyncio.run(self._run())
+        except Exception as exc:  # reported in the results, never fatal to the benchmark
+            self.error = repr(exc)
+
+    async def _run(self) -> None:
+        import asyncio
+
+        import websockets
+
+        while not self.done.is_set():
+            try:
+                ws = await websockets.connect(f"ws://127.0.0.1:{self.port}", max_size=None,
+                                              subprotocols=["foxglove.sdk.v1", "foxglove.websocket.v1"])
+                break
+            except (OSError, websockets.exceptions.InvalidHandshake):
+                await asyncio.sleep(0.2)
+        else:
+            return
+        async with ws:
+            next_id = 1
+            while not self.done.is_set():
+                try:
+                    data = await asyncio.wait_for(ws.recv(), 0.5)
+                except asyncio.TimeoutError:
+                    continue
+                except websockets.exceptions.ConnectionClosed:
+                    return
+                if isinstance(data, bytes):
+                    self.messages += 1
+                    self.bytes += len(data)
+                    continue
+                msg = json.loads(data)
+                if msg.get("op") == "advertise":
+                    subs = []
+                    for c in msg["channels"]:
+                        subs.append({"id": next_id, "channelId": c["id"]})
+                        next_id += 1
+                    await ws.send(json.dumps({"op": "subscribe", "subscriptions": subs}))
+
+
+def run_one(n: int, duration_s: float, mode: str, workdir: Path, extra: list[str], env: dict[str, str],
+            live: bool = False) -> dict:
     scen = write_ring_scenario(workdir / f"ring{n}.toml", n, duration_s=duration_s)
-    out = workdir / f"run{n}"
+    out = workdir / f"run{n}{'-live' if live else ''}"
+    client = None
+    if live:
+        with socket.socket() as sock:
+            sock.bind(("127.0.0.1", 0))
+            port = sock.getsockname()[1]
+        extra = [*extra, "--live", f"127.0.0.1:{port}"]
+        client = LiveClient(port)
+        client.start()
     cmd = [sys.executable, "-m", "sim.cli", "up", str(scen), "--out", str(out), "--mode", mode, *extra]
     t0 = time.time()
     launcher = subprocess.Popen(cmd, cwd=REPO, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
@@ -92,6 +160,9 @@ def run_one(n: int, duration_s: float, mode: str, workdir: Path, extra: list[str
         log = launcher.stdout.read().decode(errors="replace") if launcher.stdout else ""
     finally:
         stop_group(launcher, 20.0)
+        if client is not None:
+            client.done.set()
+            client.join(5.0)
     wall = time.time() - t0
     try:
         meta = json.loads((out / "meta.json").read_text())
@@ -158,10 +229,12 @@ def run_one(n: int, duration_s: float, mode: str, workdir: Path, extra: list[str
         "agent_cpu_pct": stats(agents, 0), "agent_rss_mib": stats(agents, 1), "agent_pss_mib": stats(agents, 2),
         "agent_threads_max": max((nthreads[p] for p, r in roles.items() if r[0] == "agent" and p in nthreads),
                                  default=None),
-        **{f"{role}_cpu_pct": round(per_role[role][0][0], 2) for role in ("router", "recorder", "launcher")
+        **{f"{role}_cpu_pct": round(per_role[role][0][0], 2) for role in ("router", "recorder", "launcher", "live")
            if per_role.get(role)},
-        **{f"{role}_rss_mib": round(per_role[role][0][1], 1) for role in ("router", "recorder", "launcher")
+        **{f"{role}_rss_mib": round(per_role[role][0][1], 1) for role in ("router", "recorder", "launcher", "live")
            if per_role.get(role)},
+        **({"live_client_messages": client.messages, "live_client_bytes": client.bytes,
+            "live_client_error": client.error or None} if client is not None else {}),
         "total_cpu_pct": round(total_cpu, 1),
         "machine_cpu_pct": None if machine_cpu is None else round(machine_cpu, 1),
         "others_cpu_pct": None if machine_cpu is None else round(max(0.0, machine_cpu - total_cpu), 1),
@@ -196,6 +269,8 @@ def main() -> None:
     ap.add_argument("--workdir", help="keep the run directories here (default: a temporary directory)")
     ap.add_argument("--stop-at-first-failure", action="store_true")
     ap.add_argument("--up-arg", action="append", default=[], help="extra argument for pathsync up (repeatable)")
+    ap.add_argument("--live", action="store_true",
+                    help="run with `pathsync up --live` and a Foxglove client subscribed to every channel")
     args = ap.parse_args()
     env = dict(os.environ)
     tmp = None
@@ -208,11 +283,12 @@ def main() -> None:
     runs = {}
     print(f"machine: {machine()}; control rate 50 Hz (dt 0.02 s, time scale 1); mode {args.mode}", flush=True)
     print(f"{'N':>4} {'holds':>5} {'miss max':>9} {'late p99':>9} {'late max':>9} {'spread 0/fleet/sim':>22} "
-          f"{'agent cpu%':>10} {'rss MiB':>8} {'pss MiB':>8} {'router%':>8} {'rec%':>6} {'total%':>7} {'others%':>7} "
+          f"{'agent cpu%':>10} {'rss MiB':>8} {'pss MiB':>8} {'router%':>8} {'rec%':>6} {'live%':>6} {'total%':>7} "
+          f"{'others%':>7} "
           f"{'start s':>7}",
           flush=True)
     for n in (int(x) for x in args.sizes.split(",")):
-        r = run_one(n, args.duration, args.mode, workdir, args.up_arg, env)
+        r = run_one(n, args.duration, args.mode, workdir, args.up_arg, env, live=args.live)
         runs[str(n)] = r
         if "error" in r:
             print(f"{n:>4} error: {r['error']}", flush=True)
@@ -229,13 +305,15 @@ def main() -> None:
               f"{f(r['tick_late_ms_p99_max'])+'ms':>9} {f(r['tick_late_ms_max'])+'ms':>9} {sp:>22} "
               f"{f(a.get('mean')):>10} {f((r['agent_rss_mib'] or {}).get('mean'), '.1f'):>8} "
               f"{f((r['agent_pss_mib'] or {}).get('mean'), '.1f'):>8} {f(r.get('router_cpu_pct')):>8} "
-              f"{f(r.get('recorder_cpu_pct'), '.1f'):>6} {f(r['total_cpu_pct'], '.0f'):>7} {f(r['others_cpu_pct'], '.0f'):>7} "
+              f"{f(r.get('recorder_cpu_pct'), '.1f'):>6} {f(r.get('live_cpu_pct'), '.1f'):>6} "
+              f"{f(r['total_cpu_pct'], '.0f'):>7} {f(r['others_cpu_pct'], '.0f'):>7} "
               f"{f(r['startup_s']):>7}",
               flush=True)
         if args.stop_at_first_failure and not r["holds_real_time"]:
             break
     held = [int(k) for k, r in runs.items() if r.get("holds_real_time")]
     print(json.dumps({"largest_n_real_time": max(held) if held else 0, "machine": machine(), "mode": args.mode,
+                      "live": args.live,
                       "control_rate_hz": 50, "runs": runs}))
     if tmp is not None:
         tmp.cleanup()

@@ -101,7 +101,7 @@ def cmdline(pid: int) -> list[str]:
 
 
 def role_of(pid: int) -> tuple[str, str]:
-    """('agent', robot) / ('router', '') / ('recorder', '') / ('other', ...) from the command line."""
+    """('agent', robot) / ('router', '') / ('recorder', '') / ('live', '') / ('other', ...) from the command line."""
     args = cmdline(pid)
     if "sim.cli" in args:
         sub = args[args.index("sim.cli") + 1] if args.index("sim.cli") + 1 < len(args) else ""
@@ -111,6 +111,8 @@ def role_of(pid: int) -> tuple[str, str]:
             return "router", ""
         if sub == "record":
             return "recorder", ""
+        if sub == "live":
+            return "live", ""
         if sub == "up":
             return "launcher", ""
     return "other", " ".join(args[:3])
