@@ -55,6 +55,7 @@ class LiveView:
         self.fresh: set[str] = set()
         self.events: list[dict[str, Any]] = []
         self.paths_ns = 0
+        self.paths_msg = None
         self.scene_ch = SceneUpdateChannel(scene.SCENE_TOPIC, context=context)
         self.log_ch = LogChannel(scene.LOG_TOPIC, context=context)
         self._channel = foxglove.Channel
@@ -94,8 +95,10 @@ class LiveView:
 
     def publish(self, now_ns: int) -> None:
         if self.points and now_ns - self.paths_ns >= PATHS_S * 1e9:
+            if self.paths_msg is None:  # built once (16 ms for 16 paths), sent again as it is
+                self.paths_msg = self.scene.paths_update(self.points, self.order, now_ns)
             self.paths_ns = now_ns
-            self.scene_ch.log(self.scene.paths_update(self.points, self.order, now_ns), log_time=now_ns)
+            self.scene_ch.log(self.paths_msg, log_time=now_ns)
         if self.fresh:
             self.scene_ch.log(self.scene.robots_update(self.latest, self.order, now_ns), log_time=now_ns)
             for robot, row in self.scene.plot_samples(self.latest).items():

@@ -198,6 +198,7 @@ class SceneChannels:
         self.written: dict[str, Any] = {}
         self.last_ns = 0
         self.paths_ns = 0
+        self.paths_data: bytes | None = None
         w = rec.w
 
         def proto(cls) -> int:
@@ -226,9 +227,10 @@ class SceneChannels:
             return
         self.last_ns = log_ns
         if log_ns - self.paths_ns >= PATHS_S * 1e9:
+            if self.paths_data is None:  # encoded once, written again as it is
+                self.paths_data = self.scene.paths_update(self.points, self.order, log_ns).encode()
             self.paths_ns = log_ns
-            self._add(self.scene_ch, self.scene.paths_update(self.points, self.order, log_ns).encode(), log_ns,
-                      "scene")
+            self._add(self.scene_ch, self.paths_data, log_ns, "scene")
         fresh = {r: t for r, t in self.latest.items() if self.written.get(r) is not t}
         if not fresh:
             return
