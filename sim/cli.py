@@ -76,7 +76,8 @@ def cmd_netsim(args: argparse.Namespace) -> int:
     from sim.runs import run_netsim
     from sim.scenario import load_scenario
 
-    d, m = run_netsim(load_scenario(args.scenario), args.out, seed=args.seed, duration_s=args.duration)
+    d, m = run_netsim(load_scenario(args.scenario), args.out, seed=args.seed, duration_s=args.duration,
+                      engine=args.engine)
     print(summary_line(d, m))
     return 0
 
@@ -327,6 +328,8 @@ def _add_report(sub) -> None:
 def _add_netsim(sub) -> None:
     n = _simulator_args(sub.add_parser("netsim", help="run the fleet of robot nodes through a simulated faulty "
                                                       "network"))
+    n.add_argument("--engine", choices=("nodes", "compiled"),
+                   help="compiled: the numba kernel (default wherever it can run); nodes: one RobotNode per robot")
     n.set_defaults(func=cmd_netsim)
 
 

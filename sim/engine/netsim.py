@@ -7,8 +7,9 @@ lockstep virtual time: at tick n (t = n dt) the network advances to t, node
 faults due by t are applied, every running robot polls its transport, then
 every running robot steps (publishing s(t) and integrating [t, t + dt]).
 There is no wall clock and no thread; every random draw comes from the one
-root seed (the scenario's `seed`) through `agent.faults.link_rng`, so the same
-seed gives byte-identical timeseries.csv and events.csv.
+root seed (the scenario's `seed`), per message (`agent.fate`), so the same
+seed gives byte-identical timeseries.csv and events.csv.  The compiled netsim
+(sim/engine/netcompiled.py) is checked against this one, the reference.
 
 Node faults: a crashed robot stops stepping and publishing and is recorded as
 NaN; its simulated body is frozen.  A paused robot stops for the window, keeps
