@@ -96,9 +96,16 @@ def test_up_on_a_tty_draws_the_table_and_on_a_pipe_the_plain_lines(tmp_path):
     assert stdout.decode().startswith(f"wrote {tmp_path / 'run'}: final spread")  # stdout is a pipe: plain lines
     frames = [f for f in b"".join(chunks).decode(errors="replace").split(HOME_CLEAR) if "robot" in f]
     assert len(frames) >= 5, len(frames)  # about 4 a second over 2 s of wall time
-    last = frames[-1].replace("\r\n", "\n").splitlines()
-    assert last[1].split() == ["robot", "s", "v", "vd", "nbrs", "drops", "misses"]
-    assert [ln.split()[0] for ln in last[2:6]] == ["r1", "r2", "r3", "r4"]
-    assert "alive 4/4" in last[0] and all(ln.split()[4] == "2/2" for ln in last[2:6])
+    tables = [f.replace("\r\n", "\n").splitlines() for f in frames]
+    for table in tables:
+        assert table[1].split() == ["robot", "s", "v", "vd", "nbrs", "drops", "misses"]
+        assert [ln.split()[0] for ln in table[2:6]] == ["r1", "r2", "r3", "r4"]
+    # the last table with every robot up: near the end of the run, each holding its two neighbours
+    # (once the agents stop, the tables that follow say so: alive 0/4, and "down" on each row)
+    last = [t for t in tables if "alive 4/4" in t[0]][-1]
+    assert all(ln.split()[4] == "2/2" for ln in last[2:6])
     t = float(last[0].split()[2])
     assert 15.0 <= t <= 20.5
+    for table in tables:  # as the agents stop, their rows say "down", as many as the header says are not alive
+        alive = int(table[0].split("alive ")[1].split("/")[0])
+        assert sum(ln.endswith("down") for ln in table[2:6]) == 4 - alive
