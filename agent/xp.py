@@ -26,6 +26,10 @@ def sin(x):
     return math.sin(x) if isinstance(x, float) else np.sin(x)
 
 
+def sqrt(x):
+    return math.sqrt(x) if isinstance(x, float) else np.sqrt(x)
+
+
 def tanh(x):
     return math.tanh(x) if isinstance(x, float) else np.tanh(x)
 
@@ -62,3 +66,42 @@ def index(x, upper: int):
 
 def stack(rows):
     return np.array(rows) if isinstance(rows[0], float) else np.stack(rows)
+
+
+def clamp(x, lo, hi):
+    """x limited to [lo, hi]."""
+    if isinstance(x, float):
+        return min(max(x, float(lo)), float(hi))
+    return np.minimum(np.maximum(x, lo), hi)
+
+
+def take(table, row, n):
+    """table[row, n]; a Python float for one robot (row an int), whose arithmetic is several times faster
+    than numpy scalars'."""
+    if isinstance(row, int):
+        return float(table[row, n])
+    return table[row, n]
+
+
+def take3(table, row, n, j):
+    """table[row, n, j], as `take`."""
+    if isinstance(row, int):
+        return float(table[row, n, j])
+    return table[row, n, j]
+
+
+def locate(knots, row, u, count):
+    """The segment n (0 <= n <= count - 2) with knots[row, n] <= u < knots[row, n + 1], for u inside
+    [knots[row, 0], knots[row, count - 1]]: a binary search along each row (the same answer as
+    np.searchsorted(..., side='right') - 1, clipped)."""
+    if isinstance(u, float):
+        n = int(np.searchsorted(knots[row, :count], u, side="right")) - 1
+        return min(max(n, 0), int(count) - 2)
+    lo = np.zeros(np.shape(u), dtype=np.int64)
+    hi = np.asarray(count, dtype=np.int64) - 1 + lo
+    for _ in range(int(knots.shape[1]).bit_length() + 1):
+        mid = (lo + hi) // 2
+        go = knots[row, mid] <= u
+        lo = np.where(go, mid, lo)
+        hi = np.where(go, hi, mid)
+    return lo

@@ -44,6 +44,23 @@ def _initial(t: Table) -> Initial:
     return Initial(s0, frame, a, b, c, v, r)
 
 
+DEFAULT_ETA_PER_M = 0.05  # helmsman.delta = "smooth": Delta = k0 sqrt(cc^2 + eta^2) + eps (docs/paths.md)
+
+
+def _helmsman(t: Table) -> float:
+    """The [helmsman] table: delta = "paper" (eq. 4, the default) or "smooth"; eta_per_m for smooth.
+    Returns eta (0 for the paper's form)."""
+    mode = t.string("delta", "paper", choices=("paper", "smooth"))
+    eta = 0.0
+    if mode == "smooth":
+        eta = t.number("eta_per_m", DEFAULT_ETA_PER_M, positive=True)
+    elif t.has("eta_per_m"):
+        t.used.add("eta_per_m")
+        t.errors.add(t.field("eta_per_m"), 'applies only with delta = "smooth"')
+    t.finish()
+    return eta
+
+
 def _merge(defaults: dict[str, Any], own: dict[str, Any]) -> dict[str, Any]:
     out = dict(defaults)
     out.update(own)
@@ -76,7 +93,8 @@ def parse_scenario(data: Any, name: str, base_dir: FsPath, errors: Errors, *, de
     g = top.table("gains")
     gains = Gains(*(g.number(k, positive=True) for k in ("k0", "epsilon", "k1", "k2", "k3", "k4")))
     g.finish()
-    robots = _robots(top, topology, speed)
+    gains = gains._replace(eta=_helmsman(top.table("helmsman", required=False)))
+    robots = _robots(top, topology, speed, base_dir)
     # the fault plan, read once here and checked against the robots it names
     faults_raw = top.raw("faults", {})
     plan = parse_faults(Table(faults_raw, "faults", errors), topology.robots) if topology is not None else None
@@ -146,7 +164,8 @@ def _robot_ids(top: Table, rtab: Table, topology: Topology | None, default_path:
     return ids
 
 
-def _robots(top: Table, topology: Topology | None, speed: SpeedProfile | None) -> list[RobotSpec]:
+def _robots(top: Table, topology: Topology | None, speed: SpeedProfile | None,
+            base_dir: FsPath = FsPath(".")) -> list[RobotSpec]:
     """Each robot's entry, merged over robot_defaults."""
     errors = top.errors
     defaults_raw = top.raw("robot_defaults", {})
@@ -170,17 +189,19 @@ def _robots(top: Table, topology: Topology | None, speed: SpeedProfile | None) -
             errors.add(rtab.field(rid), f"expected a table, got {describe(own)}")
             continue
         merged_origins = {k: v for k, v in origins.items() if k not in own}
-        spec = _robot(Table(_merge(defaults_raw, own), rtab.field(rid), errors, merged_origins), rid, limits)
+        spec = _robot(Table(_merge(defaults_raw, own), rtab.field(rid), errors, merged_origins), rid, limits,
+                      base_dir)
         if spec is not None:
             robots.append(spec)
     return robots
 
 
-def _robot(t: Table, rid: str, speed: tuple[float, float, float, float] | None) -> RobotSpec | None:
+def _robot(t: Table, rid: str, speed: tuple[float, float, float, float] | None,
+           base_dir: FsPath = FsPath(".")) -> RobotSpec | None:
     n = t.errors.count
     lam = t.number("lambda", 1.0, positive=True)
     phi = t.number("phi", 0.0)
-    path = parse_path(t.table("path"))
+    path = parse_path(t.table("path"), base_dir)
     initial = _initial(t.table("initial", required=False))
     t.finish()
     if t.errors.count == n and speed is not None:
@@ -189,9 +210,22 @@ def _robot(t: Table, rid: str, speed: tuple[float, float, float, float] | None) 
         if lo < vmin - RANGE_TOL or hi > vmax + RANGE_TOL:
             t.errors.add(t.field("lambda"), f"vd range lambda*(va_hat -/+ vb_hat) = {lam:g}*({va:g} -/+ {vb:g}) = "
                          f"[{lo:g}, {hi:g}] leaves [vmin_mps, vmax_mps] = [{vmin:g}, {vmax:g}]")
+        elif path is not None:
+            jlo, jhi = lane_speed_range(path)
+            if lo * jlo < vmin - RANGE_TOL or hi * jhi > vmax + RANGE_TOL:
+                t.errors.add(t.field("path") + ".offset_m",
+                             f"on this offset lane vd = J lambda (va_hat -/+ vb_hat) with J = 1 - offset_m * cc in "
+                             f"[{jlo:.4g}, {jhi:.4g}]: [{lo * jlo:.4g}, {hi * jhi:.4g}] leaves [vmin_mps, vmax_mps] = "
+                             f"[{vmin:g}, {vmax:g}]")
     if t.errors.count > n or path is None:
         return None
     return RobotSpec(rid, path, lam, phi, initial)
+
+
+def lane_speed_range(path: Any) -> tuple[float, float]:
+    """(min, max) of J = dsigma/ds along the path: 1 except on an offset lane (agent.paths.Frame.J)."""
+    from agent.splines import lane_scale_range
+    return lane_scale_range(path)
 
 
 def load_scenario(path: str | os.PathLike[str]) -> Scenario:
@@ -214,7 +248,7 @@ def load_scenario_dict(data: dict[str, Any], name: str = "<scenario>") -> Scenar
 
 
 SCENARIO_KEYS = ("name", "fleet", "seed", "duration_s", "dt_s", "record_rate_hz", "allow_disconnected", "topology",
-                 "speed", "gains", "robot_defaults")
+                 "speed", "gains", "helmsman", "robot_defaults")
 
 
 def is_scenario_data(data: dict[str, Any]) -> bool:

@@ -16,7 +16,7 @@ import numpy as np
 from agent.closedloop import Coordination
 from agent.config import NeighbourSpec, RobotConfig, SpeedProfile
 from agent.faults import FaultSchedule
-from agent.frenet import pose_from_frenet
+from agent.frenet import initial_heading, pose_from_frenet
 from agent.pathfollowing import Gains
 from agent.paths import Path, PathSet
 from sim.scenario.paths import path_to_dict
@@ -76,9 +76,14 @@ class Scenario:
     def robot(self, robot_id: str) -> RobotSpec:
         return self.robots[self.topology.index[robot_id]]
 
-    def nominal_speeds(self) -> dict[str, float]:
-        """The speeds of (13) on the synchronised manifold: lambda_i * va_hat."""
-        return {r.id: r.lam * self.speed.va_hat for r in self.robots}
+    def nominal_speeds(self, s: np.ndarray | None = None) -> dict[str, float]:
+        """The speeds of (13) on the synchronised manifold: lambda_i * va_hat, times J_i(s_i) on an offset
+        lane if the robots' s are given (agent.paths.Frame.J: there the speed follows the curvature)."""
+        nominal = {r.id: r.lam * self.speed.va_hat for r in self.robots}
+        if s is None:
+            return nominal
+        J = self.path_set().frame(np.asarray(s, dtype=np.float64)).J
+        return {r.id: nominal[r.id] * float(J[i]) for i, r in enumerate(self.robots)}
 
     def path_set(self) -> PathSet:
         return PathSet([r.path for r in self.robots])
@@ -132,6 +137,7 @@ class Scenario:
                       "va_hat": self.speed.va_hat, "vb_hat": self.speed.vb_hat},
             "gains": {"k0": self.gains.k0, "epsilon": self.gains.eps, "k1": self.gains.k1, "k2": self.gains.k2,
                       "k3": self.gains.k3, "k4": self.gains.k4},
+            **({"helmsman": {"delta": "smooth", "eta_per_m": self.gains.eta}} if self.gains.eta > 0 else {}),
             "robots": {r.id: _robot_dict(r) for r in self.robots},
             **({"faults": self.faults.raw} if self.faults is not None and isinstance(self.faults.raw, dict) else {}),
         }
@@ -172,5 +178,5 @@ def initial_states(robots: Sequence[RobotSpec]) -> np.ndarray:
     X, Y, psi = pose_from_frenet(a, b, c, f)
     X = np.where(frenet, X, a)
     Y = np.where(frenet, Y, b)
-    psi = np.where(frenet, psi, c)
+    psi = initial_heading(np.where(frenet, psi, c), f.psiF)  # psi1 in (-pi, pi]: the short way
     return np.stack([X, Y, psi, np.array([i.v_mps for i in ini]), np.array([i.r_radps for i in ini]), s0])
