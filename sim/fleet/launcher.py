@@ -66,6 +66,7 @@ class FleetOptions:
     compensate_delay: bool = False
     stagger: bool = False  # robot i of N ticks at n dt + (i / N) dt / 2: not all at once
     secure: bool = False  # per-process credentials, the router's access control and TLS (sim.fleet.secure)
+    live: str | None = None  # HOST:PORT of the Foxglove live view (sim.fleet.live), or None for none
 
 
 @dataclass
@@ -202,6 +203,7 @@ class Launcher:
         await sup.terminate(sup.of("agent"), self.opts.grace_s)
         await asyncio.sleep(RECORDER_DRAIN_S)
         await sup.terminate(sup.of("recorder"), max(self.opts.grace_s, RECORDER_GRACE_S))
+        await sup.terminate(sup.of("live"), self.opts.grace_s)
         await sup.terminate(sup.of("router"), self.opts.grace_s)
 
     async def _start_infrastructure(self, sup: Supervisor) -> tuple[Infrastructure, Any]:
@@ -226,6 +228,11 @@ class Launcher:
         recorder = await sup.spawn("recorder", "recorder", cli_command(
             "record", "--fleet", sc.fleet, "--out", str(self.out / "recording.mcap"), *rec_args), logs / "recorder.log")
         await wait_for_log_line(logs / "recorder.log", "recorder ready", recorder, READY_TIMEOUT_S)
+        if self.opts.live and self.opts.mode != "peer":  # the Foxglove live view: one more listener, like the recorder
+            from sim.fleet.live import live_args
+
+            await sup.spawn("live", "live", cli_command(*live_args(sc.fleet, self.opts.live, self.out / "scenario.toml",
+                                                                   self.router_ep)), logs / "live.log")
         return infra, monitor_conf
 
     async def _start_agents(self, sup: Supervisor, monitor: FleetMonitor, faults: SignalFaults,
@@ -307,10 +314,15 @@ class Launcher:
             faults.sup.changed.set()
 
     async def _show_progress(self, monitor: FleetMonitor) -> None:
+        """On a TTY: the live table of sim.fleet.dashboard, about 4 times a second."""
+        from sim.fleet import dashboard
+
+        deg = dict(zip(self.sc.topology.robots, (int(d) for d in self.sc.topology.degree)))
         while True:
-            sys.stderr.write(self._progress_line(monitor))
+            text = dashboard.render(monitor.drain(), monitor.alive, self.sc.robot_ids, deg, self.duration_s)
+            sys.stderr.write(dashboard.frame(text))
             sys.stderr.flush()
-            await asyncio.sleep(PROGRESS_S)
+            await asyncio.sleep(dashboard.REFRESH_S)
 
     def _progress_line(self, monitor: FleetMonitor) -> str:
         t, sp = monitor.status()
