@@ -48,7 +48,6 @@ RECORDER_GRACE_S = 5.0  # the recorder may take this long to close its file
 # OVERRUN_PER_ROBOT_S each) has overrun it: the run is stopped
 OVERRUN_MARGIN_S = 10.0
 OVERRUN_PER_ROBOT_S = 0.05
-PROGRESS_S = 0.1  # the live line's refresh period
 
 
 @dataclass(frozen=True)
