@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import math
-from typing import Any
+from typing import Any, Sequence
 
 import numpy as np
 
@@ -15,10 +15,38 @@ THRESHOLDS = (1e-3, 1e-2)
 
 
 def spread(ts: Timeseries) -> np.ndarray:
-    """Coordination spread max gamma - min gamma at each record (NaN-aware)."""
+    """Coordination spread max gamma - min gamma at each record, over the robots with data there;
+    NaN where fewer than two have data (one robot has no spread, it is not a spread of 0)."""
     g = ts["gamma"]
     with np.errstate(all="ignore"):
-        return np.nanmax(g, axis=1) - np.nanmin(g, axis=1)
+        sp = np.nanmax(g, axis=1) - np.nanmin(g, axis=1)
+    return np.where(np.count_nonzero(~np.isnan(g), axis=1) >= 2, sp, np.nan)
+
+
+def final_row(ts: Timeseries, live: Sequence[str] | None = None) -> tuple[int, str, list[str]]:
+    """The record at which a run's final metrics are taken: the last time every live robot reached.
+
+    live: the robots that should be up at the end (None: those with data in the last record, as
+    in the simulators, where a crashed robot is NaN after its crash).  Returns (row, why that row,
+    the live robots with no data at all; they are left out)."""
+    last = ts.t.size - 1
+    have = ~np.isnan(ts["gamma"])
+    if live is None:
+        live = [r for i, r in enumerate(ts.robots) if have[last, i]]
+    cols = {r: i for i, r in enumerate(ts.robots)}
+    without = [r for r in live if r not in cols or not have[:, cols[r]].any()]
+    judged = [cols[r] for r in live if r not in without]
+    if not judged:
+        return last, "no live robot has data", without
+    rows = np.nonzero(have[:, judged].all(axis=1))[0]
+    k = int(rows[-1]) if rows.size else min(int(np.nonzero(have[:, i])[0][-1]) for i in judged)
+    if k == last:
+        return k, "the end of the run", without
+    ends = {ts.robots[i]: int(np.nonzero(have[:, i])[0][-1]) for i in judged}
+    first = min(ends, key=ends.get)
+    why = ("no record holds every live robot" if not rows.size
+           else "the last time every live robot reached")
+    return k, f"{why}: {first}'s data ends at t = {ts.t[ends[first]]:g} s of {ts.t[last]:g} s", without
 
 
 def settling_time(t: np.ndarray, x: np.ndarray, threshold: float) -> float | None:
@@ -35,24 +63,34 @@ def _num(x: float) -> float | None:
 
 
 def compute_metrics(ts: Timeseries, *, vmin: float, vmax: float, nominal_speed: dict[str, float],
-                    vd_out_of_range: int | None = None) -> dict[str, Any]:
-    sp = spread(ts)
-    last = ts.t.size - 1
-    settle = {f"{th:g}": settling_time(ts.t, sp, th) for th in THRESHOLDS}
-    t_after = settle["0.01"]
+                    vd_out_of_range: int | None = None, live: Sequence[str] | None = None) -> dict[str, Any]:
+    """Final values at `final_row` (the end of a simulator run; in a fleet run whose recording of some
+    robot ends early, the last time every live robot reached), settling times up to that row."""
+    last, why, without = final_row(ts, live)
+    t, sp = ts.t[: last + 1], spread(ts)[: last + 1]
+    settle = {f"{th:g}": settling_time(t, sp, th) for th in THRESHOLDS} if t.size else {}
+    t_after = settle.get("0.01")
     after = ts.t >= t_after if t_after is not None else np.zeros(ts.t.size, bool)
+    after[last + 1:] = False
     path_after = {c: _num(float(np.nanmax(np.abs(ts[c][after])))) if after.any() else None for c in ("x1", "y1", "psi1")}
     vd = ts["vd"]
     if vd_out_of_range is None:
         vd_out_of_range = int(np.count_nonzero(outside_limits(vd, vmin, vmax)))
     final_v = {r: _num(ts["v"][last, i]) for i, r in enumerate(ts.robots)}
     speed_err = [abs(final_v[r] - nominal_speed[r]) for r in ts.robots if final_v[r] is not None]
+    with_data = int(np.count_nonzero(~np.isnan(ts["gamma"][last]))) if ts.t.size else 0
+    spread_why = {} if with_data >= 2 else {
+        "final_spread_reason": f"{with_data} robot{'' if with_data == 1 else 's'} with data at t_final_s: "
+                               "a spread needs two"}
     return {
         "t_final_s": float(ts.t[last]),
+        "t_final_reason": why,
+        "robots_without_data": without,
         "final_speed_mps": final_v,
         "nominal_speed_mps": dict(nominal_speed),
         "final_speed_error_max_mps": _num(max(speed_err)) if speed_err else None,
-        "final_spread": _num(float(sp[last])),
+        "final_spread": _num(float(sp[last])) if sp.size else None,
+        **spread_why,
         "settling_time_s": settle,
         "path_error_max_after_settling": path_after,
         "final_path_error_max": {c: _num(float(np.nanmax(np.abs(ts[c][last])))) for c in ("x1", "y1", "psi1")},
@@ -62,7 +100,8 @@ def compute_metrics(ts: Timeseries, *, vmin: float, vmax: float, nominal_speed: 
     }
 
 
-def scenario_metrics(sc: Scenario, ts: Timeseries, vd_out_of_range: int | None = None) -> dict[str, Any]:
+def scenario_metrics(sc: Scenario, ts: Timeseries, vd_out_of_range: int | None = None,
+                     live: Sequence[str] | None = None) -> dict[str, Any]:
     """`compute_metrics` with the scenario's speed limits and nominal speeds."""
     return compute_metrics(ts, vmin=sc.speed.vmin_mps, vmax=sc.speed.vmax_mps, nominal_speed=sc.nominal_speeds(),
-                           vd_out_of_range=vd_out_of_range)
+                           vd_out_of_range=vd_out_of_range, live=live)

@@ -1,0 +1,346 @@
+"""Did a fleet run hold what its scenario asked?  The realtime verdict of `pathsync up`.
+
+A fleet run is only the paper's experiment if every robot ran its control loop in
+real time x K, heard its neighbours and was recorded.  An overloaded machine breaks
+all three silently: the loops run late and catch up, messages are dropped on the
+way, telemetry is lost, and the metrics of the robots that were recorded look like
+a perfect run.  This module judges a run from what the robots themselves counted
+(their telemetry: ticks, deadline_misses, published, rx per neighbour, t) and what
+the launcher's monitor saw while the run went on (how far each robot's simulated
+time was behind wall time x K).  Everything here is a pure function of those
+numbers, except `LagWatch`, which folds the monitor's observations as they come.
+
+The checks, each with its limit (a named constant below, with the reason for its
+value):
+
+- **kept up**: no robot's latest telemetry fell more than MAX_LAG_WALL_S of wall
+  time behind wall time x K (beyond the one record period a sample may be old);
+- **deadlines**: each robot missed at most MAX_DEADLINE_MISS_FRACTION of its ticks
+  (a miss is a tick that started after the next one was due, agent.process);
+- **messages**: on each directed link j -> i, i accepted at least
+  MIN_RECEIVED_FRACTION of what j published, over the simulated time both ran
+  (the robots' own counters, linearly interpolated between telemetry samples);
+- **telemetry**: every robot has samples in the recording up to the end of its run
+  (within TELEMETRY_END_SLACK record periods) and the recording holds at least
+  MIN_TELEMETRY_FRACTION of the samples it should.
+
+Scheduled faults are not lag: a robot with a node fault (crash, pause, restart) is
+not judged for lag after its first one, links touching it are not judged, and no
+link is judged when the scenario injects link faults (loss, cuts, ... lower the
+received fraction by design).  A crashed robot that is not restarted is expected to
+have telemetry up to its crash only.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any, Mapping, Sequence
+
+import numpy as np
+
+from agent.faultylink import schedule_of
+from sim.scenario import Scenario
+
+# A loop half a second of wall time behind is 25 control periods late at 50 Hz: no stall of
+# an honest run comes near it (the paper at K = 5 here: its ticks start at most a few ms
+# late), while a starved machine passes it within seconds and then keeps falling behind.
+# It must also be larger than the monitor's own blind spot: it reads telemetry every 0.1 s.
+MAX_LAG_WALL_S = 0.5
+# A deadline miss is a tick that started after the next one was due; the loop then runs late
+# ticks back to back to catch up.  An honest run misses a few per thousand (the paper at
+# K = 5: 0.12 %, one stall of the scheduler costs a handful of ticks at 2 ms per tick); at
+# 5 % a robot spends a tenth of a second in every two seconds running behind.
+MAX_DEADLINE_MISS_FRACTION = 0.05
+# The paper's law assumes each neighbour's s arrives every step; an honest loopback run loses
+# none (paper at K = 5: 3000 of 3000 on every link).  Losing a tenth makes the held value one
+# step older on average every ten steps: beyond that the run is not the scenario asked.
+MIN_RECEIVED_FRACTION = 0.9
+# Fewer published messages than this on a link in the window both ran: too short to judge.
+MIN_PUBLISHED_TO_JUDGE = 20
+# The metrics are computed from the recording: a robot missing more than a tenth of its
+# samples, or the end of its run, is not what the metrics say it is.
+MIN_TELEMETRY_FRACTION = 0.9
+TELEMETRY_END_SLACK = 2  # record periods: the last sample may be lost at shutdown
+SHOW = 3  # robots named in a reason before "and N more"
+
+
+@dataclass(frozen=True)
+class RobotWindow:
+    """The simulated time a robot was asked to run, and from when scheduled faults excuse it."""
+
+    start_s: float
+    end_s: float
+    faulted_from_s: float = math.inf  # its first node fault (crash, pause, restart)
+
+
+@dataclass(frozen=True)
+class RealtimeVerdict:
+    held: bool
+    reasons: tuple[str, ...]
+    numbers: Mapping[str, Any] = field(default_factory=dict)
+
+    def as_dict(self) -> dict[str, Any]:
+        return {"held": self.held, "reasons": list(self.reasons), **self.numbers}
+
+
+def robot_windows(sc: Scenario, duration_s: float, late_s: Mapping[str, float] | None = None) -> dict[str, RobotWindow]:
+    """Each robot's window: from its start (0, or --late) to the end, or to a crash without restart."""
+    late_s = late_s or {}
+    changes = schedule_of(sc).node_changes() if sc.faults else []
+    out = {}
+    for r in sc.robot_ids:
+        mine = [c for c in changes if c.robot == r and c.t <= duration_s]
+        end = duration_s
+        if mine and mine[-1].kind == "crash":
+            end = mine[-1].t
+        out[r] = RobotWindow(float(late_s.get(r, 0.0)), float(end), min((c.t for c in mine), default=math.inf))
+    return out
+
+
+def live_at_end(windows: Mapping[str, RobotWindow], duration_s: float) -> tuple[str, ...]:
+    """The robots that should be running at the end of the run (not crashed for good)."""
+    return tuple(r for r, w in windows.items() if w.end_s >= duration_s)
+
+
+def record_period_s(sc: Scenario) -> float:
+    return sc.record_every * sc.dt_s
+
+
+# -- while the run goes on ---------------------------------------------------------------------
+def lag_wall_s(wall_since_epoch_s: float, t_s: float | None, time_scale: float, window: RobotWindow,
+               record_period: float) -> float:
+    """How far (wall seconds) a robot whose latest telemetry says t_s is behind wall time x K, beyond
+    the one record period a sample may be old.  t_s None: nothing heard from it yet."""
+    due = min(wall_since_epoch_s * time_scale, window.end_s)
+    if due <= window.start_s or due >= window.faulted_from_s:
+        return 0.0
+    t = window.start_s if t_s is None else t_s
+    return max(0.0, (due - t - record_period) / time_scale)
+
+
+class LagWatch:
+    """The launcher's monitor folds each robot's latest telemetry time through `observe`: the
+    largest lag of each robot, and the robots that fell behind (for the progress line)."""
+
+    def __init__(self, sc: Scenario, time_scale: float, windows: Mapping[str, RobotWindow]) -> None:
+        self.time_scale = time_scale
+        self.windows = dict(windows)
+        self.record_period = record_period_s(sc)
+        self.max_lag_wall_s: dict[str, float] = {r: 0.0 for r in windows}
+        self.behind: set[str] = set()  # robots whose lag ever passed MAX_LAG_WALL_S
+        self.warned = False
+
+    def observe(self, wall_since_epoch_s: float, latest_t: Mapping[str, float | None]) -> str | None:
+        """Fold one observation; returns a warning the first time the fleet is seen behind."""
+        for r, w in self.windows.items():
+            lag = lag_wall_s(wall_since_epoch_s, latest_t.get(r), self.time_scale, w, self.record_period)
+            if lag > self.max_lag_wall_s[r]:
+                self.max_lag_wall_s[r] = lag
+            if lag > MAX_LAG_WALL_S:
+                self.behind.add(r)
+        if self.behind and not self.warned:
+            self.warned = True
+            worst = max(self.behind, key=lambda r: self.max_lag_wall_s[r])
+            return (f"warning: the fleet is falling behind real time x {self.time_scale:g}: "
+                    f"{len(self.behind)} of {len(self.windows)} robots more than {MAX_LAG_WALL_S:g} s of wall time "
+                    f"behind (worst {worst}: {self.max_lag_wall_s[worst]:.2f} s); this run will not count as "
+                    f"real time (try a lower --time-scale or fewer robots)")
+        return None
+
+
+# -- at the end --------------------------------------------------------------------------------
+def _t(m: Mapping[str, Any]) -> float | None:
+    t = m.get("t")
+    return float(t) if isinstance(t, (int, float)) and not isinstance(t, bool) and math.isfinite(t) else None
+
+
+def _count(m: Mapping[str, Any], key: str, sub: str | None = None) -> float | None:
+    v = m.get(key)
+    if sub is not None:
+        v = v.get(sub, 0) if isinstance(v, Mapping) else None
+    return float(v) if isinstance(v, (int, float)) and not isinstance(v, bool) else None
+
+
+def cumulative(samples: Sequence[Mapping[str, Any]], key: str, sub: str | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """(t, count) of a counter over a robot's samples in time order, summed across process restarts
+    (a counter that goes down started again from zero in a new process)."""
+    ts, vs = [], []
+    total, prev = 0.0, 0.0
+    for m in samples:
+        t, v = _t(m), _count(m, key, sub)
+        if t is None or v is None:
+            continue
+        total += v - prev if v >= prev else v
+        prev = v
+        ts.append(t)
+        vs.append(total)
+    return np.array(ts), np.array(vs)
+
+
+def merged(recorded: Sequence[Mapping[str, Any]], latest: Mapping[str, Any] | None) -> list[Mapping[str, Any]]:
+    """A robot's samples in the recording, plus the monitor's latest one if it is later."""
+    out = sorted((m for m in recorded if _t(m) is not None), key=lambda m: _t(m))  # type: ignore[arg-type,return-value]
+    if latest is not None and _t(latest) is not None and (not out or _t(latest) > _t(out[-1])):  # type: ignore[operator]
+        out.append(latest)
+    return out
+
+
+def _at(t: np.ndarray, v: np.ndarray, when: float) -> float:
+    return float(np.interp(when, t, v))
+
+
+def link_fraction(rx_samples: Sequence[Mapping[str, Any]], sender: str,
+                  tx_samples: Sequence[Mapping[str, Any]]) -> tuple[float, float] | None:
+    """(received, published) on the link sender -> receiver over the simulated time both have
+    samples for; None when one of them has none."""
+    tr, r = cumulative(rx_samples, "rx", sender)
+    tp, p = cumulative(tx_samples, "published")
+    if tr.size == 0 or tp.size == 0:
+        return None
+    t0, t1 = max(tr[0], tp[0]), min(tr[-1], tp[-1])
+    if t1 < t0:
+        return None
+    return _at(tr, r, t1) - _at(tr, r, t0), _at(tp, p, t1) - _at(tp, p, t0)
+
+
+def _some(names: Sequence[str]) -> str:
+    names = list(names)
+    more = f" and {len(names) - SHOW} more" if len(names) > SHOW else ""
+    return ", ".join(names[:SHOW]) + more
+
+
+def judge_run(sc: Scenario, time_scale: float, recorded: Mapping[str, Sequence[Mapping[str, Any]]], *,
+              duration_s: float, windows: Mapping[str, RobotWindow] | None = None,
+              latest: Mapping[str, Mapping[str, Any]] | None = None,
+              max_lag_wall_s: Mapping[str, float] | None = None, interrupted: str | None = None) -> RealtimeVerdict:
+    """The verdict of a fleet run.
+
+    recorded: each robot's telemetry samples in the recording; latest: the last sample the
+    launcher's monitor received of each (may be later than the recording's); max_lag_wall_s: the
+    largest lag `LagWatch` saw of each robot (None: not watched)."""
+    windows = windows if windows is not None else robot_windows(sc, duration_s)
+    latest = latest or {}
+    rp = record_period_s(sc)
+    every = sc.record_every
+    sched = schedule_of(sc) if sc.faults else None
+    faulted = {r for r, w in windows.items() if math.isfinite(w.faulted_from_s)}
+    reasons: list[str] = []
+    per_robot: dict[str, dict[str, Any]] = {}
+    samples = {r: merged(recorded.get(r, ()), latest.get(r)) for r in sc.robot_ids}
+
+    # kept up with wall time x K
+    if max_lag_wall_s is not None:
+        behind = sorted((r for r in sc.robot_ids if max_lag_wall_s.get(r, 0.0) > MAX_LAG_WALL_S),
+                        key=lambda r: -max_lag_wall_s[r])
+        if behind:
+            reasons.append(f"fell behind real time x {time_scale:g}: {len(behind)} of {len(sc.robot_ids)} robots more "
+                           f"than {MAX_LAG_WALL_S:g} s of wall time behind (worst {behind[0]}: "
+                           f"{max_lag_wall_s[behind[0]]:.2f} s)")
+    if interrupted == "agents overran their duration":
+        reasons.append("the agents overran their duration: their loops ended well after epoch + duration / K")
+
+    # deadlines, from each robot's last counters (summed across restarts)
+    missing_counters, over = [], []
+    for r in sc.robot_ids:
+        _, ticks = cumulative(samples[r], "ticks")
+        _, misses = cumulative(samples[r], "deadline_misses")
+        n_ticks = int(ticks[-1]) if ticks.size else 0
+        n_miss = int(misses[-1]) if misses.size else 0
+        frac = n_miss / n_ticks if n_ticks else None
+        per_robot[r] = {"ticks": n_ticks, "deadline_misses": n_miss, "deadline_miss_fraction": frac,
+                        "max_lag_wall_s": None if max_lag_wall_s is None else max_lag_wall_s.get(r)}
+        if frac is None:
+            missing_counters.append(r)
+        elif frac > MAX_DEADLINE_MISS_FRACTION:
+            over.append(r)
+    if over:
+        worst = max(over, key=lambda r: per_robot[r]["deadline_miss_fraction"])
+        w = per_robot[worst]
+        reasons.append(f"deadline misses: {len(over)} of {len(sc.robot_ids)} robots missed more than "
+                       f"{100 * MAX_DEADLINE_MISS_FRACTION:g} % of their ticks (worst {worst}: "
+                       f"{100 * w['deadline_miss_fraction']:.1f} % of {w['ticks']})")
+    if missing_counters:
+        reasons.append(f"no counters at all from {len(missing_counters)} robots ({_some(missing_counters)})")
+
+    # messages, per directed link sender -> receiver
+    links: dict[str, float | None] = {}
+    low: list[tuple[float, str, float, float]] = []
+    not_judged = ""
+    if sched is not None and sched.has_link_faults:
+        not_judged = "the scenario injects link faults"
+    else:
+        for i in sc.robot_ids:
+            for j in sc.topology.neighbours(i):
+                name = f"{j}->{i}"
+                if i in faulted or j in faulted:
+                    links[name] = None
+                    continue
+                got = link_fraction(samples[i], j, samples[j])
+                if got is None or got[1] < MIN_PUBLISHED_TO_JUDGE:
+                    links[name] = None
+                    continue
+                frac = min(1.0, got[0] / got[1])
+                links[name] = frac
+                if frac < MIN_RECEIVED_FRACTION:
+                    low.append((frac, name, got[0], got[1]))
+    if low:
+        frac, name, got, sent = min(low)
+        reasons.append(f"messages lost: {len(low)} of {len(links)} links received less than "
+                       f"{100 * MIN_RECEIVED_FRACTION:g} % of what the sender published (worst {name}: "
+                       f"{got:.0f} of {sent:.0f}, {100 * frac:.1f} %)")
+
+    # telemetry in the recording, to the end of each robot's run
+    none, short, sparse = [], [], []
+    for r in sc.robot_ids:
+        w = windows[r]
+        ts = sorted(t for t in (_t(m) for m in recorded.get(r, ())) if t is not None)
+        n_first, n_last = math.ceil(w.start_s / sc.dt_s / every - 1e-9), math.floor(w.end_s / sc.dt_s / every + 1e-9)
+        expected = max(0, n_last - n_first + 1)
+        last = ts[-1] if ts else None
+        per_robot[r].update(telemetry_recorded=len(ts), telemetry_expected=expected, telemetry_last_t_s=last)
+        if not ts:
+            none.append(r)
+            continue
+        if last < n_last * every * sc.dt_s - TELEMETRY_END_SLACK * rp - 1e-9:
+            short.append(r)
+        elif expected and len(set(round(t / rp) for t in ts)) < MIN_TELEMETRY_FRACTION * expected:
+            sparse.append(r)
+    if none:
+        reasons.append(f"telemetry: {len(none)} of {len(sc.robot_ids)} robots have none in the recording "
+                       f"({_some(none)})")
+    if short:
+        worst = min(short, key=lambda r: per_robot[r]["telemetry_last_t_s"])
+        reasons.append(f"telemetry: {len(short)} robots' recording ends before the end of their run (worst {worst}: "
+                       f"{per_robot[worst]['telemetry_last_t_s']:g} s of {windows[worst].end_s:g} s)")
+    if sparse:
+        worst = min(sparse, key=lambda r: per_robot[r]["telemetry_recorded"] / per_robot[r]["telemetry_expected"])
+        p = per_robot[worst]
+        reasons.append(f"telemetry: the recording holds less than {100 * MIN_TELEMETRY_FRACTION:g} % of the samples "
+                       f"of {len(sparse)} robots (worst {worst}: {p['telemetry_recorded']} of {p['telemetry_expected']})")
+
+    judged = [v for v in links.values() if v is not None]
+    numbers = {
+        "time_scale": time_scale,
+        "limits": {"max_lag_wall_s": MAX_LAG_WALL_S, "max_deadline_miss_fraction": MAX_DEADLINE_MISS_FRACTION,
+                   "min_received_fraction": MIN_RECEIVED_FRACTION, "min_telemetry_fraction": MIN_TELEMETRY_FRACTION,
+                   "telemetry_end_slack_s": TELEMETRY_END_SLACK * rp},
+        "max_lag_wall_s": None if max_lag_wall_s is None else max(max_lag_wall_s.values(), default=0.0),
+        "deadline_miss_fraction_max": max((p["deadline_miss_fraction"] for p in per_robot.values()
+                                           if p["deadline_miss_fraction"] is not None), default=None),
+        "received_fraction_min": min(judged, default=None),
+        "links_not_judged": not_judged or sorted(k for k, v in links.items() if v is None),
+        "robots_without_telemetry": none,
+        "received_fraction": links,
+        "robots": per_robot,
+    }
+    return RealtimeVerdict(not reasons, tuple(reasons), numbers)
+
+
+def verdict_lines(v: RealtimeVerdict) -> list[str]:
+    """What the final summary says about a run that did not hold."""
+    if v.held:
+        return []
+    return ([f"pathsync up: the run did not hold real time x {v.numbers.get('time_scale', 1):g}:"]
+            + [f"  - {r}" for r in v.reasons]
+            + ["  try a lower --time-scale or fewer robots (or --allow-lag to accept the run as it is)"])
