@@ -166,7 +166,8 @@ def cmd_up(args: argparse.Namespace) -> int:
         raise InputError([Problem("pathsync up", "", PEER_MODE_MESSAGE)])
     opts = FleetOptions(time_scale=args.time_scale, duration_s=args.duration, mode=args.mode, port=args.port,
                         late_s=late, compare_sim=not args.no_compare, publish_rate_hz=args.publish_rate,
-                        compensate_delay=args.compensate_delay, stagger=args.stagger, secure=args.secure)
+                        compensate_delay=args.compensate_delay, stagger=args.stagger, secure=args.secure,
+                        allow_lag=args.allow_lag)
     from sim.fleet.secure import SecureError
 
     try:
@@ -178,7 +179,14 @@ def cmd_up(args: argparse.Namespace) -> int:
         print(f"pathsync up: {exc}", file=sys.stderr)
         return 1
     print(summary_line(d, metrics))
-    return 0 if complete else 130
+    from sim.fleet.judge import EXIT_LAG, OVERRAN, verdict_lines
+
+    realtime = metrics.get("realtime") or {}
+    if not complete and realtime.get("interrupted") != OVERRAN:  # Ctrl-C, SIGTERM
+        return 130
+    for line in verdict_lines(realtime):
+        print(line, file=sys.stderr)
+    return EXIT_LAG if not realtime.get("held", False) and not args.allow_lag else 0
 
 
 def cmd_export(args: argparse.Namespace) -> int:
@@ -266,6 +274,8 @@ def build_parser() -> argparse.ArgumentParser:
     u.add_argument("--stagger", action="store_true",
                    help="spread the robots' ticks over the first half of each control step, so that they do "
                         "not all compute and send at the same instant")
+    u.add_argument("--allow-lag", action="store_true",
+                   help="exit 0 even if the run did not hold real time (metrics.json's realtime section says why)")
     u.add_argument("--secure", action="store_true",
                    help="per-process Zenoh credentials, default-deny access control at the router, TLS links "
                         "(client mode only)")

@@ -62,7 +62,12 @@ MIN_PUBLISHED_TO_JUDGE = 20
 # samples, or the end of its run, is not what the metrics say it is.
 MIN_TELEMETRY_FRACTION = 0.9
 TELEMETRY_END_SLACK = 2  # record periods: the last sample may be lost at shutdown
+# A late robot's process is started at its start time (--late): Python and its Zenoh session take
+# a second or two of wall time before its first tick, which then begins at the current time.
+START_GRACE_WALL_S = 5.0
 SHOW = 3  # robots named in a reason before "and N more"
+EXIT_LAG = 3  # `pathsync up`'s exit code for a run that did not hold (unless --allow-lag)
+OVERRAN = "agents overran their duration"  # the launcher's `interrupted` when it gave up waiting
 
 
 @dataclass(frozen=True)
@@ -115,6 +120,8 @@ def lag_wall_s(wall_since_epoch_s: float, t_s: float | None, time_scale: float, 
     due = min(wall_since_epoch_s * time_scale, window.end_s)
     if due <= window.start_s or due >= window.faulted_from_s:
         return 0.0
+    if t_s is None and window.start_s > 0 and wall_since_epoch_s < window.start_s / time_scale + START_GRACE_WALL_S:
+        return 0.0
     t = window.start_s if t_s is None else t_s
     return max(0.0, (due - t - record_period) / time_scale)
 
@@ -150,8 +157,9 @@ class LagWatch:
 
 
 # -- at the end --------------------------------------------------------------------------------
-def _t(m: Mapping[str, Any]) -> float | None:
-    t = m.get("t")
+def sample_t(m: Mapping[str, Any]) -> float | None:
+    """A telemetry sample's simulated time, None if it has no finite number there."""
+    t = m.get("t") if isinstance(m, Mapping) else None
     return float(t) if isinstance(t, (int, float)) and not isinstance(t, bool) and math.isfinite(t) else None
 
 
@@ -168,7 +176,7 @@ def cumulative(samples: Sequence[Mapping[str, Any]], key: str, sub: str | None =
     ts, vs = [], []
     total, prev = 0.0, 0.0
     for m in samples:
-        t, v = _t(m), _count(m, key, sub)
+        t, v = sample_t(m), _count(m, key, sub)
         if t is None or v is None:
             continue
         total += v - prev if v >= prev else v
@@ -180,8 +188,8 @@ def cumulative(samples: Sequence[Mapping[str, Any]], key: str, sub: str | None =
 
 def merged(recorded: Sequence[Mapping[str, Any]], latest: Mapping[str, Any] | None) -> list[Mapping[str, Any]]:
     """A robot's samples in the recording, plus the monitor's latest one if it is later."""
-    out = sorted((m for m in recorded if _t(m) is not None), key=lambda m: _t(m))  # type: ignore[arg-type,return-value]
-    if latest is not None and _t(latest) is not None and (not out or _t(latest) > _t(out[-1])):  # type: ignore[operator]
+    out = sorted((m for m in recorded if sample_t(m) is not None), key=lambda m: sample_t(m))  # type: ignore[arg-type,return-value]
+    if latest is not None and sample_t(latest) is not None and (not out or sample_t(latest) > sample_t(out[-1])):  # type: ignore[operator]
         out.append(latest)
     return out
 
@@ -237,7 +245,7 @@ def judge_run(sc: Scenario, time_scale: float, recorded: Mapping[str, Sequence[M
             reasons.append(f"fell behind real time x {time_scale:g}: {len(behind)} of {len(sc.robot_ids)} robots more "
                            f"than {MAX_LAG_WALL_S:g} s of wall time behind (worst {behind[0]}: "
                            f"{max_lag_wall_s[behind[0]]:.2f} s)")
-    if interrupted == "agents overran their duration":
+    if interrupted == OVERRAN:
         reasons.append("the agents overran their duration: their loops ended well after epoch + duration / K")
 
     # deadlines, from each robot's last counters (summed across restarts)
@@ -248,7 +256,8 @@ def judge_run(sc: Scenario, time_scale: float, recorded: Mapping[str, Sequence[M
         n_ticks = int(ticks[-1]) if ticks.size else 0
         n_miss = int(misses[-1]) if misses.size else 0
         frac = n_miss / n_ticks if n_ticks else None
-        per_robot[r] = {"ticks": n_ticks, "deadline_misses": n_miss, "deadline_miss_fraction": frac,
+        per_robot[r] = {"counters_t_s": sample_t(samples[r][-1]) if samples[r] else None,
+                        "ticks": n_ticks, "deadline_misses": n_miss, "deadline_miss_fraction": frac,
                         "max_lag_wall_s": None if max_lag_wall_s is None else max_lag_wall_s.get(r)}
         if frac is None:
             missing_counters.append(r)
@@ -259,7 +268,8 @@ def judge_run(sc: Scenario, time_scale: float, recorded: Mapping[str, Sequence[M
         w = per_robot[worst]
         reasons.append(f"deadline misses: {len(over)} of {len(sc.robot_ids)} robots missed more than "
                        f"{100 * MAX_DEADLINE_MISS_FRACTION:g} % of their ticks (worst {worst}: "
-                       f"{100 * w['deadline_miss_fraction']:.1f} % of {w['ticks']})")
+                       f"{w['deadline_misses']} of {w['ticks']}, {100 * w['deadline_miss_fraction']:.1f} %, "
+                       f"by its last telemetry sample at t = {w['counters_t_s']:g} s)")
     if missing_counters:
         reasons.append(f"no counters at all from {len(missing_counters)} robots ({_some(missing_counters)})")
 
@@ -294,8 +304,10 @@ def judge_run(sc: Scenario, time_scale: float, recorded: Mapping[str, Sequence[M
     none, short, sparse = [], [], []
     for r in sc.robot_ids:
         w = windows[r]
-        ts = sorted(t for t in (_t(m) for m in recorded.get(r, ())) if t is not None)
-        n_first, n_last = math.ceil(w.start_s / sc.dt_s / every - 1e-9), math.floor(w.end_s / sc.dt_s / every + 1e-9)
+        ts = sorted(t for t in (sample_t(m) for m in recorded.get(r, ())) if t is not None)
+        # a late robot begins at the tick its process reached the loop, not at its start time
+        start = ts[0] if ts and w.start_s > 0 else w.start_s
+        n_first, n_last = math.ceil(start / sc.dt_s / every - 1e-9), math.floor(w.end_s / sc.dt_s / every + 1e-9)
         expected = max(0, n_last - n_first + 1)
         last = ts[-1] if ts else None
         per_robot[r].update(telemetry_recorded=len(ts), telemetry_expected=expected, telemetry_last_t_s=last)
@@ -322,6 +334,7 @@ def judge_run(sc: Scenario, time_scale: float, recorded: Mapping[str, Sequence[M
     judged = [v for v in links.values() if v is not None]
     numbers = {
         "time_scale": time_scale,
+        "interrupted": interrupted,
         "limits": {"max_lag_wall_s": MAX_LAG_WALL_S, "max_deadline_miss_fraction": MAX_DEADLINE_MISS_FRACTION,
                    "min_received_fraction": MIN_RECEIVED_FRACTION, "min_telemetry_fraction": MIN_TELEMETRY_FRACTION,
                    "telemetry_end_slack_s": TELEMETRY_END_SLACK * rp},
@@ -337,10 +350,11 @@ def judge_run(sc: Scenario, time_scale: float, recorded: Mapping[str, Sequence[M
     return RealtimeVerdict(not reasons, tuple(reasons), numbers)
 
 
-def verdict_lines(v: RealtimeVerdict) -> list[str]:
-    """What the final summary says about a run that did not hold."""
-    if v.held:
+def verdict_lines(realtime: Mapping[str, Any]) -> list[str]:
+    """What the final summary says about a run that did not hold (`RealtimeVerdict.as_dict()`)."""
+    if realtime.get("held", False):
         return []
-    return ([f"pathsync up: the run did not hold real time x {v.numbers.get('time_scale', 1):g}:"]
-            + [f"  - {r}" for r in v.reasons]
+    reasons = realtime.get("reasons") or ["no verdict: the run was not judged"]
+    return ([f"pathsync up: the run did not hold real time x {realtime.get('time_scale', 1):g}:"]
+            + [f"  - {r}" for r in reasons]
             + ["  try a lower --time-scale or fewer robots (or --allow-lag to accept the run as it is)"])

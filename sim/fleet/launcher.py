@@ -52,6 +52,7 @@ from sim.results.recording import read_recording
 from sim.results.metrics import scenario_metrics
 from sim.scenario import Scenario, load_scenario
 from sim.fleet.secure import MONITOR, SecretsDir, refuse_peer_mode, user_of
+from sim.fleet.judge import OVERRAN, LagWatch, judge_run, live_at_end, robot_windows, sample_t
 
 
 RESTART_LEAD_S = 1.5  # wall seconds: a restarted robot's process starts this much ahead (Python, Zenoh)
@@ -82,6 +83,7 @@ class FleetOptions:
     compensate_delay: bool = False
     stagger: bool = False  # robot i of N ticks at n dt + (i / N) dt / 2: not all at once
     secure: bool = False  # per-process credentials, the router's access control and TLS (sim.fleet.secure)
+    allow_lag: bool = False  # a run that did not hold real time (sim.fleet.judge) still exits 0
 
 
 @dataclass
@@ -117,6 +119,7 @@ class Launcher:
         self.env = dict(os.environ, **{PARENT_ENV: str(os.getpid())})
         self.env.setdefault("PYTHONUNBUFFERED", "1")
         self.secrets: SecretsDir | None = None
+        self.lag: LagWatch | None = None  # sim.fleet.judge: how far each robot fell behind wall time x K
 
     async def spawn(self, role: str, name: str, args: list[str], log: Path) -> Child:
         fh = open(log, "ab")
@@ -192,7 +195,18 @@ class Launcher:
         frac = min(1.0, t / end_s) if end_s > 0 else 1.0
         bar = "#" * int(24 * frac)
         return (f"\rup [{bar:<24}] t = {t:7.2f} / {end_s:g} s   alive {len(self.alive)}/{len(self.sc.robots)}"
-                f"   spread {sp:9.3g}")
+                f"   spread {sp:9.3g}" + ("   BEHIND real time" if self.lag is not None and self.lag.behind else ""))
+
+    def watch_realtime(self, epoch: float, duration_s: float) -> None:
+        """The hook of sim.fleet.judge: fold each robot's latest telemetry time; warn once, at once,
+        when the fleet falls behind wall time x K."""
+        if self.lag is None:
+            self.lag = LagWatch(self.sc, self.opts.time_scale, robot_windows(self.sc, duration_s, self.opts.late_s))
+        self.drain_telemetry()
+        warning = self.lag.observe(time.time() - epoch, {r: sample_t(m) for r, m in self.latest.items()})
+        if warning and self.opts.progress:
+            sys.stderr.write(("\n" if sys.stderr.isatty() else "") + f"pathsync up: {warning}\n")
+            sys.stderr.flush()
 
     async def run(self) -> dict[str, Any]:
         if not self.opts.secure:
@@ -393,8 +407,9 @@ class Launcher:
                         epoch_pub.put(announce)  # for robots that start late
                         last_announce = time.monotonic()
                     if time.time() > end_wall:
-                        self.interrupted = "agents overran their duration"
+                        self.interrupted = OVERRAN
                         break
+                    self.watch_realtime(epoch, duration)
                     if opts.progress and sys.stderr.isatty():
                         sys.stderr.write(self.progress_line(duration))
                         sys.stderr.flush()
@@ -488,9 +503,14 @@ def run_fleet(sc: Scenario, out: str | os.PathLike[str], opts: FleetOptions) -> 
     # the launcher's node faults are in the recording too, unless the recorder missed one
     events = list(rec.events) + [e for e in launcher.fault_events if e not in set(rec.events)]
     rundir.write_events(d, sorted(events, key=lambda e: e[0]))
-    metrics = fleet_metrics(sc_run, rec, ts)
-    if opts.compare_sim and ts.t.size:
-        metrics["difference_from_sim"] = compare_with_sim(sc_run, ts, duration)
+    windows = robot_windows(sc_run, duration, opts.late_s)
+    metrics = fleet_metrics(sc_run, rec, ts, live_at_end(windows, duration))
+    if opts.compare_sim and ts.t.size and "t_final_s" in metrics:
+        metrics["difference_from_sim"] = compare_with_sim(sc_run, ts.until(metrics["t_final_s"]), duration)
+    metrics["realtime"] = judge_run(
+        sc_run, opts.time_scale, rec.telemetry, duration_s=duration, windows=windows, latest=launcher.latest,
+        max_lag_wall_s=launcher.lag.max_lag_wall_s if launcher.lag is not None else None,
+        interrupted=launch["interrupted"]).as_dict()
     rundir.write_json(d / "metrics.json", metrics)
     rundir.write_json(d / "meta.json", rundir.meta(sc_run, kind="fleet", started_unix=t0, **launch,
                                                    recording={"messages": rec.messages, "truncated": rec.truncated}))
@@ -498,7 +518,7 @@ def run_fleet(sc: Scenario, out: str | os.PathLike[str], opts: FleetOptions) -> 
     return d, metrics, launch["interrupted"] is None
 
 
-def fleet_metrics(sc: Scenario, rec, ts) -> dict[str, Any]:
+def fleet_metrics(sc: Scenario, rec, ts, live: tuple[str, ...] | None = None) -> dict[str, Any]:
     per_robot = {}
     for r in sc.robot_ids:
         last = rec.last_telemetry(r)
@@ -507,7 +527,7 @@ def fleet_metrics(sc: Scenario, rec, ts) -> dict[str, Any]:
     vd_count = sum(int(p["vd_out_of_range"] or 0) for p in per_robot.values())
     if ts.t.size == 0:
         return {"kind": "fleet", "robots": per_robot, "error": "no telemetry was recorded"}
-    m = scenario_metrics(sc, ts, vd_count)
+    m = scenario_metrics(sc, ts, vd_count, live=live if live is not None else sc.robot_ids)
     # telemetry lost on the way (dropped under congestion): holes between a robot's first and last sample
     missing = {}
     for i, r in enumerate(ts.robots):

@@ -29,6 +29,11 @@ class Timeseries:
     def __getitem__(self, column: str) -> np.ndarray:
         return self.data[column]
 
+    def until(self, t_s: float) -> "Timeseries":
+        """The records at or before t_s."""
+        k = int(np.searchsorted(self.t, t_s + 1e-9, side="right"))
+        return Timeseries(self.t[:k], self.robots, {c: v[:k] for c, v in self.data.items()})
+
     def to_csv_text(self) -> str:
         buf = io.StringIO()
         buf.write(",".join(HEADER) + "\n")
