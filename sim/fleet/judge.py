@@ -135,13 +135,18 @@ class LagWatch:
         self.windows = dict(windows)
         self.record_period = record_period_s(sc)
         self.max_lag_wall_s: dict[str, float] = {r: 0.0 for r in windows}
+        self.t_seen: dict[str, float] = {}  # robot -> the latest simulated time its telemetry reported
         self.behind: set[str] = set()  # robots whose lag ever passed MAX_LAG_WALL_S
         self.warned = False
 
     def observe(self, wall_since_epoch_s: float, latest_t: Mapping[str, float | None]) -> str | None:
         """Fold one observation; returns a warning the first time the fleet is seen behind."""
         for r, w in self.windows.items():
-            lag = lag_wall_s(wall_since_epoch_s, latest_t.get(r), self.time_scale, w, self.record_period)
+            t = latest_t.get(r)
+            seen = self.t_seen.get(r)
+            if t is not None and (seen is None or t > seen):  # the furthest a robot has got (a sample
+                self.t_seen[r] = seen = t                     # forged with an old t cannot set it back)
+            lag = lag_wall_s(wall_since_epoch_s, seen, self.time_scale, w, self.record_period)
             if lag > self.max_lag_wall_s[r]:
                 self.max_lag_wall_s[r] = lag
             if lag > MAX_LAG_WALL_S:
@@ -316,7 +321,8 @@ def judge_run(sc: Scenario, time_scale: float, recorded: Mapping[str, Sequence[M
             continue
         if last < n_last * every * sc.dt_s - TELEMETRY_END_SLACK * rp - 1e-9:
             short.append(r)
-        elif expected and len(set(round(t / rp) for t in ts)) < MIN_TELEMETRY_FRACTION * expected:
+        elif (expected and r not in faulted  # a crashed or paused robot sends nothing while it is down
+              and len(set(round(t / rp) for t in ts)) < MIN_TELEMETRY_FRACTION * expected):
             sparse.append(r)
     if none:
         reasons.append(f"telemetry: {len(none)} of {len(sc.robot_ids)} robots have none in the recording "
