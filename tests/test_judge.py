@@ -73,8 +73,8 @@ CASES = [
     # (id, telemetry, max lag per robot, interrupted, the reasons' beginnings (empty: held))
     ("honest", honest(), {}, None, []),
     ("misses at the limit", with_misses(honest(), "r3", MAX_DEADLINE_MISS_FRACTION), {}, None, []),
-    ("misses over the limit", with_misses(honest(), "r3", 0.06), {}, None,
-     ["deadline misses: 1 of 4 robots missed more than 5 % of their ticks (worst r3: 360 of 6001, 6.0 %, "
+    ("misses over the limit", with_misses(honest(), "r3", 0.21), {}, None,
+     ["deadline misses: 1 of 4 robots missed more than 20 % of their ticks (worst r3: 1260 of 6001, 21.0 %, "
       "by its last telemetry sample at t = 60 s)"]),
     ("a link loses a fifth", with_loss(honest(), "r1", "r2", 0.2), {}, None,
      ["messages lost: 1 of 8 links received less than 90 % of what the sender published (worst r2->r1: "
@@ -119,7 +119,7 @@ def test_the_numbers_of_an_honest_run():
 
 def test_the_monitors_latest_sample_completes_a_recording_that_lost_the_end():
     """Counters come from the latest sample anyone saw; the recording's end is still judged on its own."""
-    full = with_misses(honest(), "r1", 0.04)
+    full = with_misses(honest(), "r1", 0.04)  # under the limit
     tel = cut_after(honest(), "r1", 10.0)  # the recording lost r1 after 10 s, when it had missed nothing yet
     latest = {"r1": full["r1"][-1]}  # the monitor saw its last sample
     v = judge_run(PAPER, K, tel, duration_s=DURATION, latest=latest)

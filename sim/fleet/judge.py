@@ -48,10 +48,12 @@ from sim.scenario import Scenario
 # It must also be larger than the monitor's own blind spot: it reads telemetry every 0.1 s.
 MAX_LAG_WALL_S = 0.5
 # A deadline miss is a tick that started after the next one was due; the loop then runs late
-# ticks back to back to catch up.  An honest run misses a few per thousand (the paper at
-# K = 5: 0.12 %, one stall of the scheduler costs a handful of ticks at 2 ms per tick); at
-# 5 % a robot spends a tenth of a second in every two seconds running behind.
-MAX_DEADLINE_MISS_FRACTION = 0.05
+# ticks back to back to catch up.  At K = 5 a step of 0.01 s is 2 ms of wall time, less than one
+# time slice of a shared machine's scheduler, so honest runs miss some: the paper at K = 5 here
+# missed 0.1 % to 7.8 % of its ticks (the most on a machine loaded by other work), at K = 10 6 to 7.5 %;
+# an overloaded fleet misses 60 to 100 %.  A fifth sits between the two: what ruins coordination
+# is lag and lost messages, judged on their own below, and late ticks are their early sign.
+MAX_DEADLINE_MISS_FRACTION = 0.2
 # The paper's law assumes each neighbour's s arrives every step; an honest loopback run loses
 # none (paper at K = 5: 3000 of 3000 on every link).  Losing a tenth makes the held value one
 # step older on average every ten steps: beyond that the run is not the scenario asked.
