@@ -169,6 +169,18 @@ def test_links_are_not_judged_when_the_scenario_injects_link_faults():
     assert v.numbers["links_not_judged"] == "the scenario injects link faults"
 
 
+def test_a_late_robot_and_its_neighbours_start_late():
+    """Its neighbours wait for it before their first tick (agent.process); the others do not."""
+    w = robot_windows(PAPER, DURATION, {"r3": 15.0})
+    assert {r: x.start_s for r, x in w.items()} == {"r1": 0.0, "r2": 15.0, "r3": 15.0, "r4": 15.0}
+    tel = honest()
+    for r in ("r2", "r3", "r4"):  # in their loops 1.5 s of simulated time after 15 s
+        tel[r] = [m for m in tel[r] if m["t"] >= 16.5]
+    v = judge_run(PAPER, K, tel, duration_s=DURATION, windows=w)
+    assert v.held, v.reasons
+    assert v.numbers["robots"]["r3"]["telemetry_expected"] == 436
+
+
 # -- the watch while the run goes on --------------------------------------------------------------
 W = RobotWindow(0.0, 60.0)
 

@@ -92,7 +92,11 @@ class RealtimeVerdict:
 
 
 def robot_windows(sc: Scenario, duration_s: float, late_s: Mapping[str, float] | None = None) -> dict[str, RobotWindow]:
-    """Each robot's window: from its start (0, or --late) to the end, or to a crash without restart."""
+    """Each robot's window: from its start to the end, or to a crash without restart.
+
+    A robot starts at 0, or at its --late time; a robot waits for all its neighbours before its
+    first tick (agent.process, up to its wait_neighbours_s), so one with a late neighbour starts
+    when that neighbour does."""
     late_s = late_s or {}
     changes = schedule_of(sc).node_changes() if sc.faults else []
     out = {}
@@ -101,7 +105,8 @@ def robot_windows(sc: Scenario, duration_s: float, late_s: Mapping[str, float] |
         end = duration_s
         if mine and mine[-1].kind == "crash":
             end = mine[-1].t
-        out[r] = RobotWindow(float(late_s.get(r, 0.0)), float(end), min((c.t for c in mine), default=math.inf))
+        start = max(late_s.get(j, 0.0) for j in (r, *sc.topology.neighbours(r)))
+        out[r] = RobotWindow(float(start), float(end), min((c.t for c in mine), default=math.inf))
     return out
 
 
