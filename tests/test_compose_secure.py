@@ -29,8 +29,9 @@ import yaml
 from agent.zconfig import EXTRA_ENV, zenoh_config
 from fleetutil import read_json
 from sim.docker.compose import ComposeOptions, compose_spec
-from sim.docker.secrets import SECRETS_MOUNT, done_key, service_secrets, write_secrets
-from sim.fleet.launcher import free_port
+from agent.messages import done_key
+from sim.docker.secrets import SECRETS_MOUNT, service_secrets, write_secrets
+from sim.fleet.supervisor import free_port
 from sim.scenario import load_scenario
 from sim.fleet.secure import MONITOR, access_control
 from test_cli import assert_no_traceback

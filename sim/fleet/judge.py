@@ -39,7 +39,7 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 
-from agent.faultylink import schedule_of
+from sim.engine.nodefaults import planned_changes
 from sim.scenario import Scenario
 
 # A loop half a second of wall time behind is 25 control periods late at 50 Hz: no stall of
@@ -82,6 +82,17 @@ class RobotWindow:
 
 
 @dataclass(frozen=True)
+class Watched:
+    """What a conductor saw while the run went on (the launcher's monitor)."""
+
+    time_scale: float
+    late_s: Mapping[str, float]
+    latest: Mapping[str, Mapping[str, Any]]  # robot -> the newest telemetry sample it received
+    max_lag_wall_s: Mapping[str, float] | None  # LagWatch's; None: not watched
+    interrupted: str | None = None
+
+
+@dataclass(frozen=True)
 class RealtimeVerdict:
     held: bool
     reasons: tuple[str, ...]
@@ -98,7 +109,7 @@ def robot_windows(sc: Scenario, duration_s: float, late_s: Mapping[str, float] |
     first tick (agent.process, up to its wait_neighbours_s), so one with a late neighbour starts
     when that neighbour does."""
     late_s = late_s or {}
-    changes = schedule_of(sc).node_changes() if sc.faults else []
+    changes = planned_changes(sc.faults, duration_s)
     out = {}
     for r in sc.robot_ids:
         mine = [c for c in changes if c.robot == r and c.t <= duration_s]
@@ -243,7 +254,6 @@ def judge_run(sc: Scenario, time_scale: float, recorded: Mapping[str, Sequence[M
     latest = latest or {}
     rp = record_period_s(sc)
     every = sc.record_every
-    sched = schedule_of(sc) if sc.faults else None
     faulted = {r for r, w in windows.items() if math.isfinite(w.faulted_from_s)}
     reasons: list[str] = []
     per_robot: dict[str, dict[str, Any]] = {}
@@ -289,7 +299,7 @@ def judge_run(sc: Scenario, time_scale: float, recorded: Mapping[str, Sequence[M
     links: dict[str, float | None] = {}
     low: list[tuple[float, str, float, float]] = []
     not_judged = ""
-    if sched is not None and sched.has_link_faults:
+    if sc.faults is not None and sc.faults.has_link_faults:
         not_judged = "the scenario injects link faults"
     else:
         for i in sc.robot_ids:
