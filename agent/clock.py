@@ -14,6 +14,9 @@ class Clock(Protocol):
     async def sleep_until(self, t_s: float) -> None:
         """Return at simulated time t_s (at once if it has passed)."""
 
+    def wait_until(self, t_s: float) -> None:
+        """Block until simulated time t_s (at once if it has passed), without the event loop."""
+
 
 PRECISE_S = 0.0015  # wall seconds: the end of a wait that is slept precisely (see sleep_until)
 
@@ -39,6 +42,14 @@ class ScaledWallClock:
         # liveliness and epoch hand-overs, which wait that long at most.
         delay = self.wall_of(t_s) - time.time()
         await asyncio.sleep(max(0.0, delay - PRECISE_S))
+        rest = self.wall_of(t_s) - time.time()
+        if rest > 0.0:
+            time.sleep(rest)
+
+    def wait_until(self, t_s: float) -> None:
+        # one wake-up (nanosleep) and nothing else: the robot's tick loop waits this way.  On this
+        # 2-core VM an asyncio timer wait cost 150-240 us of CPU per tick against 30-60 us for a
+        # plain sleep (bench/wakeup.py), and a robot wakes 50 times a second.
         rest = self.wall_of(t_s) - time.time()
         if rest > 0.0:
             time.sleep(rest)

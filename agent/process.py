@@ -58,6 +58,10 @@ AGENT_ZENOH_RUNTIME = ("(app: (worker_threads: 1, max_blocking_threads: 1), rx: 
 TRACE_ENV = "PATHSYNC_TRACE_DIR"  # for the benchmarks: write DIR/<robot>.trace.csv (wall times of s sent and used)
 LATE_BIN_MS = 0.1  # the histogram of how late the ticks start, in wall milliseconds
 LATE_BINS = 1000  # up to 100 ms; later ticks go to the last bin (and the maximum is kept)
+# The tick loop blocks in its wait (Clock.wait_until) and hands control to the event loop (liveliness,
+# the epoch, SIGTERM) once per this much simulated time: an asyncio wake-up per tick was a third of
+# a robot's CPU at 50 Hz.  SIGCONT does not wait for it: a plain signal handler (run_agent).
+YIELD_S = 0.05
 
 
 @dataclass(frozen=True)
@@ -268,9 +272,12 @@ class AgentProcess:
         deferred: tuple[int, float, str] | None = None
         if self.trace_dir is not None:
             self.trace.append(("loop", self.opts.robot, n, wall_ns()))
+        yield_every = max(1, math.ceil(YIELD_S / dt - 1e-9))
         while n <= n_end and not self.stop.is_set():
             t = n * dt
-            await self.clock.sleep_until(t + self.opts.tick_offset_s)
+            self.clock.wait_until(t + self.opts.tick_offset_s)
+            if n % yield_every == 0:
+                await asyncio.sleep(0)  # the event loop's callbacks and signals of the last YIELD_S
             late = self.clock.now_s() - t - self.opts.tick_offset_s
             # a deadline miss: the tick starts more than one control step after its due time n dt,
             # i.e. after the next tick was due
@@ -334,7 +341,9 @@ def run_agent(config: RobotConfig, opts: AgentOptions) -> int:
         loop = asyncio.get_running_loop()
         for sig in (signal.SIGTERM, signal.SIGINT):
             loop.add_signal_handler(sig, agent.stop.set)
-        loop.add_signal_handler(signal.SIGCONT, agent.on_continued)
+        # a plain handler, run as soon as the process runs again (even inside the tick's blocking
+        # wait): the loop must know it was stopped before it looks at how late the tick is
+        signal.signal(signal.SIGCONT, lambda signum, frame: agent.on_continued())
         # everything imported so far lives as long as the process: out of the cyclic collector's
         # sight, so that a full collection (tens of ms over numpy's and zenoh's objects) cannot
         # delay a tick
