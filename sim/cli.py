@@ -198,7 +198,13 @@ def cmd_export(args: argparse.Namespace) -> int:
     return 0
 
 
-def build_parser() -> argparse.ArgumentParser:
+# The commands started by the dozen (one robot, the router, the recorder of a fleet) parse without the
+# subsystems' subcommands: importing sim.docker and sim.sweep is 94 modules, 70 ms of CPU and 5 MiB
+# of PSS per process, 4.5 s of CPU on 2 cores when 64 robots start at once.
+LEAN_COMMANDS = ("agent", "router", "record")
+
+
+def build_parser(*, subsystems: bool = True) -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="pathsync", description=__doc__)
     sub = p.add_subparsers(dest="command", required=True)
 
@@ -294,6 +300,8 @@ def build_parser() -> argparse.ArgumentParser:
     n.add_argument("--seed", type=int, help="root seed (default: the scenario's)")
     n.set_defaults(func=cmd_netsim)
 
+    if not subsystems:
+        return p
     # the subsystems that own their subcommands: each registered here, none by another
     from sim.docker import compose, conductor, hostfaults
     from sim import sweep
@@ -306,7 +314,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
+    first = (sys.argv[1:] if argv is None else list(argv))[:1]
+    args = build_parser(subsystems=first[0] not in LEAN_COMMANDS if first else True).parse_args(argv)
     try:
         return int(args.func(args) or 0)
     except InputError as exc:
