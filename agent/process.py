@@ -63,8 +63,10 @@ TRACE_ENV = "PATHSYNC_TRACE_DIR"  # for the benchmarks: write DIR/<robot>.trace.
 LATE_BIN_MS = 0.1  # the histogram of how late the ticks start, in wall milliseconds
 LATE_BINS = 1000  # up to 100 ms; later ticks go to the last bin (and the maximum is kept)
 # The tick loop blocks in its wait (Clock.wait_until) and hands control to the event loop (liveliness,
-# the epoch, SIGTERM) once per this much simulated time: an asyncio wake-up per tick was a third of
-# a robot's CPU at 50 Hz.  SIGCONT does not wait for it: a plain signal handler (run_agent).
+# the epoch, SIGTERM) once per this much simulated time: one wake-up a tick instead of two (the wait
+# alone, bench/wakeup.py: 71 us of CPU a tick at 50 Hz against 236 us for an asyncio timer; in a
+# fleet the saving was lost in the noise, docs/benchmarks.md).  SIGCONT does not wait for the loop:
+# a plain signal handler (run_agent).
 YIELD_S = 0.05
 
 
