@@ -3,34 +3,19 @@
 The overload: a ring of 24 robots at a 50 Hz control rate and time scale 10 asks for
 24 x 500 ticks per second of wall time, several times what two cores can run (about
 0.6 ms of CPU per tick and robot, docs/benchmarks.md): within a second of the epoch every
-robot is behind.  The honest run: the paper's four robots at time scale 5.  Each test
-holds the shared heavy-run lock while its fleet runs.
+robot is behind.  The honest run: the paper's four robots at time scale 5.  Like every fleet
+test, run them under the shared heavy-run lock (flock ... pytest).
 """
 
 from __future__ import annotations
 
-import fcntl
 import importlib.util
 import json
-import math
 from pathlib import Path
 
 import pytest
 
 from fleetutil import REPO, pathsync, read_json
-
-LOCK = "/tmp/pathsync-heavy.lock"
-
-
-@pytest.fixture
-def heavy():
-    with open(LOCK, "a") as fh:
-        fcntl.flock(fh, fcntl.LOCK_EX)
-        try:
-            yield
-        finally:
-            fcntl.flock(fh, fcntl.LOCK_UN)
-
 
 def ring(path: Path, n: int, duration_s: float) -> Path:
     spec = importlib.util.spec_from_file_location("ringfleet", REPO / "bench" / "ringfleet.py")
@@ -55,7 +40,7 @@ def no_spread_of_zero(metrics: dict) -> None:
     assert metrics["settling_time_s"]["0.001"] is None or metrics["settling_time_s"]["0.001"] <= metrics["t_final_s"]
 
 
-def test_an_overloaded_fleet_is_caught(procs, tmp_path, heavy):
+def test_an_overloaded_fleet_is_caught(procs, tmp_path):
     scenario = ring(tmp_path / "ring24.toml", 24, duration_s=20.0)
     out = tmp_path / "run"
     code, output = up(procs, scenario, out, "--time-scale", "10")
@@ -80,7 +65,7 @@ def test_an_overloaded_fleet_is_caught(procs, tmp_path, heavy):
     assert "final spread 0," not in line
 
 
-def test_allow_lag_accepts_the_run_and_still_records_why(procs, tmp_path, heavy):
+def test_allow_lag_accepts_the_run_and_still_records_why(procs, tmp_path):
     scenario = ring(tmp_path / "ring16.toml", 16, duration_s=10.0)
     out = tmp_path / "run"
     code, output = up(procs, scenario, out, "--time-scale", "10", "--allow-lag")
@@ -90,7 +75,7 @@ def test_allow_lag_accepts_the_run_and_still_records_why(procs, tmp_path, heavy)
     assert "pathsync up: the run did not hold real time x 10:" in output
 
 
-def test_an_honest_run_still_passes(procs, tmp_path, heavy):
+def test_an_honest_run_still_passes(procs, tmp_path):
     out = tmp_path / "paper"
     code, output = up(procs, REPO / "scenarios" / "paper.toml", out, "--time-scale", "5")
     assert code == 0, output
