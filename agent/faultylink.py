@@ -3,14 +3,15 @@
 `FaultyLinks` is an `agent.transport.Inbound` that wraps another one (the AgentProcess).  Every s
 message the transport hands over from neighbour j goes through the fate of the directed link
 j -> me, drawn by the same `agent.linkfaults.LinkFaultReceiver` that the simulated network uses,
-with the same per-link generator (`link_rng(seed, (j, me))`), in the robot's own simulated time (its
-injected clock); `deliver_due()`, called right after the transport's poll at each control tick,
+with the same fates (`agent.fate`: a function of the seed, the link and the message's seq), in the
+robot's own simulated time (its injected clock); `deliver_due()`, called right after the transport's poll at each control tick,
 hands the node every copy that is due.  The node's code is the same with or without it.  Faults are
 reported aggregated (`agent.linkfaults.Tallies`).
 
-Differences from the simulated network, by construction: the fate is drawn when the message reaches
-this process (at the receiver's simulated time), not when it was sent, and a restarted process
-starts its links' generators afresh.
+Difference from the simulated network, by construction: the time windows of the faults are judged
+when the message reaches this process (at the receiver's simulated time), not when it was sent.  The
+random draws are the same: a message's fate depends on its seq, not on when or in which order it
+arrives, and a restarted process gives the same fates.
 """
 
 from __future__ import annotations

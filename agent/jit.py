@@ -95,6 +95,7 @@ def _overload_xp(numba) -> None:
     unary(xp.cos, math.cos)
     unary(xp.sin, math.sin)
     unary(xp.tanh, math.tanh)
+    unary(xp.sqrt, math.sqrt)
 
     @overload(xp.arctan2)
     def _atan2(y, x):
@@ -119,3 +120,28 @@ def _overload_xp(numba) -> None:
     @overload(xp.index)
     def _index(x, upper):
         return lambda x, upper: min(int(x), upper)
+
+    @overload(xp.take)
+    def _take(table, row, n):
+        return lambda table, row, n: table[row, n]
+
+    @overload(xp.take3)
+    def _take3(table, row, n, j):
+        return lambda table, row, n, j: table[row, n, j]
+
+    @overload(xp.clamp)
+    def _clamp(x, lo, hi):
+        return lambda x, lo, hi: min(max(x, lo), hi)
+
+    @overload(xp.locate)
+    def _locate(knots, row, u, count):
+        def impl(knots, row, u, count):
+            lo, hi = 0, count - 1
+            while hi - lo > 1:
+                mid = (lo + hi) // 2
+                if knots[row, mid] <= u:
+                    lo = mid
+                else:
+                    hi = mid
+            return lo
+        return impl
