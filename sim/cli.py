@@ -169,7 +169,7 @@ def cmd_up(args: argparse.Namespace) -> int:
     opts = FleetOptions(time_scale=args.time_scale, duration_s=args.duration, mode=args.mode, port=args.port,
                         late_s=late, compare_sim=not args.no_compare, publish_rate_hz=args.publish_rate,
                         compensate_delay=args.compensate_delay, stagger=args.stagger, secure=args.secure,
-                        live=args.live)
+                        live=args.live, allow_lag=args.allow_lag)
     if args.live:
         try:
             host_port(args.live)
@@ -188,7 +188,14 @@ def cmd_up(args: argparse.Namespace) -> int:
         print(f"pathsync up: {exc}", file=sys.stderr)
         return 1
     print(summary_line(d, metrics))
-    return 0 if complete else 130
+    from sim.fleet.judge import EXIT_LAG, OVERRAN, verdict_lines
+
+    realtime = metrics.get("realtime") or {}
+    if not complete and realtime.get("interrupted") != OVERRAN:  # Ctrl-C, SIGTERM
+        return 130
+    for line in verdict_lines(realtime):
+        print(line, file=sys.stderr)
+    return EXIT_LAG if not realtime.get("held", False) and not args.allow_lag else 0
 
 
 def cmd_live(args: argparse.Namespace) -> int:
@@ -207,6 +214,12 @@ def cmd_export(args: argparse.Namespace) -> int:
     print(f"{args.recording}: {state} {rec.messages} messages, {ts.t.size} time steps of {len(ts.robots)} robots"
           f" -> {args.csv}")
     return 0
+
+
+# The commands started by the dozen (one robot, the router, the recorder of a fleet) parse without the
+# subsystems' subcommands: importing sim.docker and sim.sweep is 94 modules, 70 ms of CPU and 5 MiB
+# of PSS per process, 4.5 s of CPU on 2 cores when 64 robots start at once.
+LEAN_COMMANDS = ("agent", "router", "record")
 
 
 def _add_check(sub) -> None:
@@ -296,6 +309,8 @@ def _add_up(sub) -> None:
     u.add_argument("--stagger", action="store_true",
                    help="spread the robots' ticks over the first half of each control step, so that they do "
                         "not all compute and send at the same instant")
+    u.add_argument("--allow-lag", action="store_true",
+                   help="exit 0 even if the run did not hold real time (metrics.json's realtime section says why)")
     u.add_argument("--secure", action="store_true",
                    help="per-process Zenoh credentials, default-deny access control at the router, TLS links "
                         "(client mode only)")
@@ -336,8 +351,8 @@ def _add_netsim(sub) -> None:
     n.set_defaults(func=cmd_netsim)
 
 
-def build_parser() -> argparse.ArgumentParser:
-    """Every subcommand, registered here and nowhere else."""
+def build_parser(*, subsystems: bool = True) -> argparse.ArgumentParser:
+    """Every subcommand, registered here and nowhere else (without the subsystems': LEAN_COMMANDS)."""
     p = argparse.ArgumentParser(prog="pathsync", description=__doc__)
     sub = p.add_subparsers(dest="command", required=True)
     _add_check(sub)
@@ -350,7 +365,8 @@ def build_parser() -> argparse.ArgumentParser:
     _add_export(sub)
     _add_report(sub)
     _add_netsim(sub)
-
+    if not subsystems:
+        return p
     # the subsystems that own their subcommands: each registered here, none by another
     from sim.docker import compose, conductor, hostfaults
     from sim.sweep import command as sweep_command
@@ -363,7 +379,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
+    first = (sys.argv[1:] if argv is None else list(argv))[:1]
+    args = build_parser(subsystems=first[0] not in LEAN_COMMANDS if first else True).parse_args(argv)
     try:
         return int(args.func(args) or 0)
     except InputError as exc:

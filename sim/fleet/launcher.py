@@ -31,6 +31,7 @@ from typing import Any, Coroutine
 
 from agent.zconfig import zenoh_config
 from sim.engine.nodefaults import apply, planned_changes
+from sim.fleet.judge import OVERRAN, LagWatch, Watched, robot_windows, sample_t
 from sim.fleet.monitor import FleetMonitor
 from sim.fleet.outcome import write_fleet_outputs
 from sim.fleet.secure import MONITOR, SecretsDir, refuse_peer_mode, user_of
@@ -48,6 +49,7 @@ RECORDER_GRACE_S = 5.0  # the recorder may take this long to close its file
 # OVERRUN_PER_ROBOT_S each) has overrun it: the run is stopped
 OVERRUN_MARGIN_S = 10.0
 OVERRUN_PER_ROBOT_S = 0.05
+WATCH_S = 0.1  # wall seconds between two looks at the robots' simulated times (sim.fleet.judge)
 
 
 @dataclass(frozen=True)
@@ -66,6 +68,7 @@ class FleetOptions:
     stagger: bool = False  # robot i of N ticks at n dt + (i / N) dt / 2: not all at once
     secure: bool = False  # per-process credentials, the router's access control and TLS (sim.fleet.secure)
     live: str | None = None  # HOST:PORT of the Foxglove live view (sim.fleet.live), or None for none
+    allow_lag: bool = False  # a run that did not hold real time (sim.fleet.judge) still exits 0
 
 
 @dataclass
@@ -129,6 +132,8 @@ class Launcher:
         self.router_ep = ""
         self._launched = 0.0  # time.monotonic() at the start: startup_s is from then to the epoch
         self._phase: asyncio.Task[Any] | None = None  # what Ctrl-C / SIGTERM cancels
+        self.lag: LagWatch | None = None  # sim.fleet.judge: how far each robot fell behind wall time x K
+        self.latest: dict[str, dict[str, Any]] = {}  # the monitor's newest telemetry of each robot
 
     async def run(self) -> dict[str, Any]:
         if not self.opts.secure:
@@ -198,6 +203,7 @@ class Launcher:
                 if self.opts.progress and sys.stderr.isatty():
                     sys.stderr.write(self._progress_line(monitor) + "\n")
             finally:
+                self.latest = dict(monitor.drain())  # for the verdict: the newest sample of each robot
                 monitor.close()
         await sup.terminate(sup.of("agent"), self.opts.grace_s)
         await asyncio.sleep(RECORDER_DRAIN_S)
@@ -259,6 +265,7 @@ class Launcher:
         tasks: list[asyncio.Task[None]] = []
         async with asyncio.TaskGroup() as tg:
             tasks.append(tg.create_task(monitor.keep_announcing()))
+            tasks.append(tg.create_task(self._watch_realtime(monitor)))
             if self.opts.progress and sys.stderr.isatty():
                 tasks.append(tg.create_task(self._show_progress(monitor)))
             for ch in changes:
@@ -272,7 +279,7 @@ class Launcher:
                                            - time.time()):
                     await self._until_ended(sup, scheduled)
             except TimeoutError:
-                self.interrupted = "agents overran their duration"
+                self.interrupted = OVERRAN
             finally:
                 for t in tasks + scheduled:
                     t.cancel()
@@ -312,6 +319,24 @@ class Launcher:
         finally:
             faults.sup.changed.set()
 
+    async def _watch_realtime(self, monitor: FleetMonitor) -> None:
+        """The hook of sim.fleet.judge: each robot's latest telemetry time against wall time x K; one
+        warning, at once, when the fleet falls behind."""
+        assert self.epoch is not None
+        self.lag = LagWatch(self.sc, self.opts.time_scale, robot_windows(self.sc, self.duration_s, self.opts.late_s))
+        while True:
+            self.latest = monitor.drain()
+            warning = self.lag.observe(time.time() - self.epoch, {r: sample_t(m) for r, m in self.latest.items()})
+            if warning and self.opts.progress:
+                sys.stderr.write(("\n" if sys.stderr.isatty() else "") + f"pathsync up: {warning}\n")
+                sys.stderr.flush()
+            await asyncio.sleep(WATCH_S)
+
+    def watched(self) -> Watched:
+        """What the run's verdict needs from this conductor."""
+        return Watched(self.opts.time_scale, dict(self.opts.late_s), dict(self.latest),
+                       dict(self.lag.max_lag_wall_s) if self.lag is not None else None, self.interrupted or None)
+
     async def _show_progress(self, monitor: FleetMonitor) -> None:
         """On a TTY: the live table of sim.fleet.dashboard, about 4 times a second."""
         from sim.fleet import dashboard
@@ -329,7 +354,7 @@ class Launcher:
         frac = min(1.0, t / end_s) if end_s > 0 else 1.0
         bar = "#" * int(24 * frac)
         return (f"\rup [{bar:<24}] t = {t:7.2f} / {end_s:g} s   alive {len(monitor.alive)}/{len(self.sc.robots)}"
-                f"   spread {sp:9.3g}")
+                f"   spread {sp:9.3g}" + ("   BEHIND real time" if self.lag is not None and self.lag.behind else ""))
 
 
 def run_fleet(sc: Scenario, out: str | os.PathLike[str], opts: FleetOptions) -> tuple[Path, dict[str, Any], bool]:
@@ -342,7 +367,8 @@ def run_fleet(sc: Scenario, out: str | os.PathLike[str], opts: FleetOptions) -> 
     sc_run = load_scenario(d / "scenario.toml")  # exactly what the agents read
     launcher = Launcher(sc_run, d, opts)
     launch = asyncio.run(launcher.run())
-    rec, metrics = write_fleet_outputs(sc_run, d, launcher.fault_events, kind="fleet", compare_sim=opts.compare_sim)
+    rec, metrics = write_fleet_outputs(sc_run, d, launcher.fault_events, kind="fleet", compare_sim=opts.compare_sim,
+                                       watched=launcher.watched())
     rundir.write_json(d / "meta.json", rundir.meta(sc_run, kind="fleet", started_unix=t0, **launch,
                                                    recording={"messages": rec.messages, "truncated": rec.truncated}))
     rundir.finish(d)
