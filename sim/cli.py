@@ -11,6 +11,7 @@ from typing import Sequence
 
 from agent.zconfig import DEFAULT_ROUTER
 from sim.args import positive, robot_seconds
+from sim.fleet.live import DEFAULT_LIVE, host_port
 from sim.results.summary import summary_line
 from topology.fields import InputError, Problem
 
@@ -151,7 +152,7 @@ def cmd_record(args: argparse.Namespace) -> int:
     from sim.fleet.recorder import run_recorder
 
     return run_recorder(args.fleet, list(args.connect or ()), args.out, mode=args.mode, listen=list(args.listen or ()),
-                        connect_retry=args.connect_retry)
+                        connect_retry=args.connect_retry, scenario=args.scenario)
 
 
 def _hosts_options(args: argparse.Namespace) -> dict[str, object]:
@@ -192,7 +193,14 @@ def cmd_up(args: argparse.Namespace) -> int:
     opts = FleetOptions(time_scale=args.time_scale, duration_s=args.duration, mode=args.mode, port=args.port,
                         late_s=late, compare_sim=not args.no_compare, publish_rate_hz=args.publish_rate,
                         compensate_delay=args.compensate_delay, stagger=args.stagger, secure=args.secure,
-                        **_hosts_options(args))
+                        live=args.live, allow_lag=args.allow_lag, **_hosts_options(args))
+    if args.live:
+        try:
+            host_port(args.live)
+        except argparse.ArgumentTypeError as exc:
+            raise InputError([Problem("pathsync up", "--live", str(exc))]) from None
+    if args.live and (args.secure or args.mode == "peer"):
+        raise InputError([Problem("pathsync up", "--live", "works in client mode without --secure only")])
     if opts.netns and sc.hosts:  # the scenario places its robots itself
         k = max(sc.hosts.values())
         if args.hosts and args.hosts != k:
@@ -218,7 +226,20 @@ def cmd_up(args: argparse.Namespace) -> int:
         print(f"pathsync up: --netns: {exc}", file=sys.stderr)
         return 2
     print(summary_line(d, metrics))
-    return 0 if complete else 130
+    from sim.fleet.judge import EXIT_LAG, OVERRAN, verdict_lines
+
+    realtime = metrics.get("realtime") or {}
+    if not complete and realtime.get("interrupted") != OVERRAN:  # Ctrl-C, SIGTERM
+        return 130
+    for line in verdict_lines(realtime):
+        print(line, file=sys.stderr)
+    return EXIT_LAG if not realtime.get("held", False) and not args.allow_lag else 0
+
+
+def cmd_live(args: argparse.Namespace) -> int:
+    from sim.fleet.live import run_live
+
+    return run_live(args.fleet, list(args.connect or ()), args.listen, scenario=args.scenario, mode=args.mode)
 
 
 def cmd_export(args: argparse.Namespace) -> int:
@@ -231,6 +252,12 @@ def cmd_export(args: argparse.Namespace) -> int:
     print(f"{args.recording}: {state} {rec.messages} messages, {ts.t.size} time steps of {len(ts.robots)} robots"
           f" -> {args.csv}")
     return 0
+
+
+# The commands started by the dozen (one robot, the router, the recorder of a fleet) parse without the
+# subsystems' subcommands: importing sim.docker and sim.sweep is 94 modules, 70 ms of CPU and 5 MiB
+# of PSS per process, 4.5 s of CPU on 2 cores when 64 robots start at once.
+LEAN_COMMANDS = ("agent", "router", "record")
 
 
 def _add_check(sub) -> None:
@@ -301,6 +328,8 @@ def _add_record(sub) -> None:
     rc.add_argument("--mode", choices=("client", "peer"), default="client")
     rc.add_argument("--out", required=True, help="the .mcap file to write")
     rc.add_argument("--connect-retry", action="store_true", help="wait, retrying, until a --connect endpoint answers")
+    rc.add_argument("--scenario", help="also record the Foxglove scene of this scenario's fleet (default: the "
+                                       "scenario.toml beside --out, if any)")
     rc.set_defaults(func=cmd_record)
 
 
@@ -324,9 +353,13 @@ def _add_up(sub) -> None:
     u.add_argument("--stagger", action="store_true",
                    help="spread the robots' ticks over the first half of each control step, so that they do "
                         "not all compute and send at the same instant")
+    u.add_argument("--allow-lag", action="store_true",
+                   help="exit 0 even if the run did not hold real time (metrics.json's realtime section says why)")
     u.add_argument("--secure", action="store_true",
                    help="per-process Zenoh credentials, default-deny access control at the router, TLS links "
                         "(client mode only)")
+    u.add_argument("--live", nargs="?", const=DEFAULT_LIVE, metavar="HOST:PORT",
+                   help=f"serve the fleet to Foxglove over WebSocket (`pathsync live`; default {DEFAULT_LIVE})")
     u.add_argument("--hosts", type=int, metavar="K", help="with --netns: place the robots round-robin on K "
                    "hosts, each a network namespace with its own router")
     u.add_argument("--netns", action="store_true", help="emulate the hosts as Linux network namespaces "
@@ -334,6 +367,17 @@ def _add_up(sub) -> None:
     u.add_argument("--transport", choices=("tcp", "udp"), default="tcp",
                    help="with --netns: the links to and between the routers (udp: best effort)")
     u.set_defaults(func=cmd_up)
+
+
+def _add_live(sub) -> None:
+    lv = sub.add_parser("live", help="serve a fleet's scene, plots and events to Foxglove (started by `up --live`)")
+    lv.add_argument("--fleet", required=True)
+    lv.add_argument("--connect", action="append", metavar="ENDPOINT")
+    lv.add_argument("--mode", choices=("client", "peer"), default="client")
+    lv.add_argument("--listen", type=host_port, default=DEFAULT_LIVE, metavar="HOST:PORT",
+                    help=f"the WebSocket server's address (default {DEFAULT_LIVE})")
+    lv.add_argument("--scenario", help="the fleet's scenario: its paths are drawn in the scene")
+    lv.set_defaults(func=cmd_live)
 
 
 def _add_export(sub) -> None:
@@ -357,8 +401,8 @@ def _add_netsim(sub) -> None:
     n.set_defaults(func=cmd_netsim)
 
 
-def build_parser() -> argparse.ArgumentParser:
-    """Every subcommand, registered here and nowhere else."""
+def build_parser(*, subsystems: bool = True) -> argparse.ArgumentParser:
+    """Every subcommand, registered here and nowhere else (without the subsystems': LEAN_COMMANDS)."""
     p = argparse.ArgumentParser(prog="pathsync", description=__doc__)
     sub = p.add_subparsers(dest="command", required=True)
     _add_check(sub)
@@ -367,10 +411,12 @@ def build_parser() -> argparse.ArgumentParser:
     _add_router(sub)
     _add_record(sub)
     _add_up(sub)
+    _add_live(sub)
     _add_export(sub)
     _add_report(sub)
     _add_netsim(sub)
-
+    if not subsystems:
+        return p
     # the subsystems that own their subcommands: each registered here, none by another
     from sim.docker import compose, conductor, hostfaults
     from sim.sweep import command as sweep_command
@@ -383,7 +429,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
+    first = (sys.argv[1:] if argv is None else list(argv))[:1]
+    args = build_parser(subsystems=first[0] not in LEAN_COMMANDS if first else True).parse_args(argv)
     try:
         return int(args.func(args) or 0)
     except InputError as exc:

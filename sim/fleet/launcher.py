@@ -39,6 +39,7 @@ from agent.zconfig import EXTRA_ENV, zenoh_config
 from sim.engine.nodefaults import apply, planned_changes
 from sim.fleet import kernelfaults
 from sim.fleet.hosts import HostsPlan, age_percentiles, cross_host_links, round_robin, start_hosts
+from sim.fleet.judge import OVERRAN, LagWatch, Watched, robot_windows, sample_t
 from sim.fleet.monitor import FleetMonitor
 from sim.fleet.netns import HostNet
 from sim.fleet.outcome import write_fleet_outputs
@@ -57,7 +58,7 @@ RECORDER_GRACE_S = 5.0  # the recorder may take this long to close its file
 # OVERRUN_PER_ROBOT_S each) has overrun it: the run is stopped
 OVERRUN_MARGIN_S = 10.0
 OVERRUN_PER_ROBOT_S = 0.05
-PROGRESS_S = 0.1  # the live line's refresh period
+WATCH_S = 0.1  # wall seconds between two looks at the robots' simulated times (sim.fleet.judge)
 
 
 @dataclass(frozen=True)
@@ -78,6 +79,8 @@ class FleetOptions:
     hosts: int = 0  # > 0 with netns: that many emulated hosts, one router each (sim.fleet.hosts)
     netns: bool = False
     transport: str = "tcp"  # across hosts: the agents' and the router mesh's links (tcp | udp)
+    live: str | None = None  # HOST:PORT of the Foxglove live view (sim.fleet.live), or None for none
+    allow_lag: bool = False  # a run that did not hold real time (sim.fleet.judge) still exits 0
 
 
 @dataclass
@@ -145,6 +148,8 @@ class Launcher:
         self._phase: asyncio.Task[Any] | None = None  # what Ctrl-C / SIGTERM cancels
         self.hosts: HostsPlan | None = None
         self.net_faults: tuple[kernelfaults.NetFault, ...] = ()
+        self.lag: LagWatch | None = None  # sim.fleet.judge: how far each robot fell behind wall time x K
+        self.latest: dict[str, dict[str, Any]] = {}  # the monitor's newest telemetry of each robot
 
     async def run(self) -> dict[str, Any]:
         if self.opts.netns:
@@ -231,10 +236,12 @@ class Launcher:
                 if self.opts.progress and sys.stderr.isatty():
                     sys.stderr.write(self._progress_line(monitor) + "\n")
             finally:
+                self.latest = dict(monitor.drain())  # for the verdict: the newest sample of each robot
                 monitor.close()
         await sup.terminate(sup.of("agent"), self.opts.grace_s)
         await asyncio.sleep(RECORDER_DRAIN_S)
         await sup.terminate(sup.of("recorder"), max(self.opts.grace_s, RECORDER_GRACE_S))
+        await sup.terminate(sup.of("live"), self.opts.grace_s)
         await sup.terminate(sup.of("router"), self.opts.grace_s)
 
     async def _start_infrastructure(self, sup: Supervisor) -> tuple[Infrastructure, Any]:
@@ -265,6 +272,11 @@ class Launcher:
         recorder = await sup.spawn("recorder", "recorder", cli_command(
             "record", "--fleet", sc.fleet, "--out", str(self.out / "recording.mcap"), *rec_args), logs / "recorder.log")
         await wait_for_log_line(logs / "recorder.log", "recorder ready", recorder, READY_TIMEOUT_S)
+        if self.opts.live and self.opts.mode != "peer":  # the Foxglove live view: one more listener, like the recorder
+            from sim.fleet.live import live_args
+
+            await sup.spawn("live", "live", cli_command(*live_args(sc.fleet, self.opts.live, self.out / "scenario.toml",
+                                                                   self.router_ep)), logs / "live.log")
         return infra, monitor_conf
 
     async def _start_agents(self, sup: Supervisor, monitor: FleetMonitor, faults: SignalFaults,
@@ -292,6 +304,7 @@ class Launcher:
         tasks: list[asyncio.Task[None]] = []
         async with asyncio.TaskGroup() as tg:
             tasks.append(tg.create_task(monitor.keep_announcing()))
+            tasks.append(tg.create_task(self._watch_realtime(monitor)))
             if self.opts.progress and sys.stderr.isatty():
                 tasks.append(tg.create_task(self._show_progress(monitor)))
             for ch in changes:
@@ -308,7 +321,7 @@ class Launcher:
                                            - time.time()):
                     await self._until_ended(sup, scheduled)
             except TimeoutError:
-                self.interrupted = "agents overran their duration"
+                self.interrupted = OVERRAN
             finally:
                 for t in tasks + scheduled:
                     t.cancel()
@@ -354,11 +367,34 @@ class Launcher:
         finally:
             faults.sup.changed.set()
 
-    async def _show_progress(self, monitor: FleetMonitor) -> None:
+    async def _watch_realtime(self, monitor: FleetMonitor) -> None:
+        """The hook of sim.fleet.judge: each robot's latest telemetry time against wall time x K; one
+        warning, at once, when the fleet falls behind."""
+        assert self.epoch is not None
+        self.lag = LagWatch(self.sc, self.opts.time_scale, robot_windows(self.sc, self.duration_s, self.opts.late_s))
         while True:
-            sys.stderr.write(self._progress_line(monitor))
+            self.latest = monitor.drain()
+            warning = self.lag.observe(time.time() - self.epoch, {r: sample_t(m) for r, m in self.latest.items()})
+            if warning and self.opts.progress:
+                sys.stderr.write(("\n" if sys.stderr.isatty() else "") + f"pathsync up: {warning}\n")
+                sys.stderr.flush()
+            await asyncio.sleep(WATCH_S)
+
+    def watched(self) -> Watched:
+        """What the run's verdict needs from this conductor."""
+        return Watched(self.opts.time_scale, dict(self.opts.late_s), dict(self.latest),
+                       dict(self.lag.max_lag_wall_s) if self.lag is not None else None, self.interrupted or None)
+
+    async def _show_progress(self, monitor: FleetMonitor) -> None:
+        """On a TTY: the live table of sim.fleet.dashboard, about 4 times a second."""
+        from sim.fleet import dashboard
+
+        deg = dict(zip(self.sc.topology.robots, (int(d) for d in self.sc.topology.degree)))
+        while True:
+            text = dashboard.render(monitor.drain(), monitor.alive, self.sc.robot_ids, deg, self.duration_s)
+            sys.stderr.write(dashboard.frame(text))
             sys.stderr.flush()
-            await asyncio.sleep(PROGRESS_S)
+            await asyncio.sleep(dashboard.REFRESH_S)
 
     def _progress_line(self, monitor: FleetMonitor) -> str:
         t, sp = monitor.status()
@@ -366,7 +402,7 @@ class Launcher:
         frac = min(1.0, t / end_s) if end_s > 0 else 1.0
         bar = "#" * int(24 * frac)
         return (f"\rup [{bar:<24}] t = {t:7.2f} / {end_s:g} s   alive {len(monitor.alive)}/{len(self.sc.robots)}"
-                f"   spread {sp:9.3g}")
+                f"   spread {sp:9.3g}" + ("   BEHIND real time" if self.lag is not None and self.lag.behind else ""))
 
 
 def run_fleet(sc: Scenario, out: str | os.PathLike[str], opts: FleetOptions) -> tuple[Path, dict[str, Any], bool]:
@@ -379,7 +415,8 @@ def run_fleet(sc: Scenario, out: str | os.PathLike[str], opts: FleetOptions) -> 
     sc_run = load_scenario(d / "scenario.toml")  # exactly what the agents read
     launcher = Launcher(sc_run, d, opts)
     launch = asyncio.run(launcher.run())
-    rec, metrics = write_fleet_outputs(sc_run, d, launcher.fault_events, kind="fleet", compare_sim=opts.compare_sim)
+    rec, metrics = write_fleet_outputs(sc_run, d, launcher.fault_events, kind="fleet", compare_sim=opts.compare_sim,
+                                       watched=launcher.watched())
     if launcher.hosts is not None:
         metrics["s_across_hosts"] = cross_host_links(metrics.get("robots", {}), launcher.hosts.placement,
                                                      {r: sc_run.topology.neighbours(r) for r in sc_run.robot_ids})

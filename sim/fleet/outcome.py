@@ -10,6 +10,7 @@ from typing import Any, Iterable
 import numpy as np
 
 from sim.engine.ideal import simulate
+from sim.fleet.judge import Watched, judge_run, live_at_end, robot_windows
 from sim.results import rundir
 from sim.results.metrics import scenario_metrics, spread
 from sim.results.recording import Recording, read_recording
@@ -20,18 +21,25 @@ Event = tuple[float, str, str, str]
 
 
 def write_fleet_outputs(sc: Scenario, d: Path, extra_events: Iterable[Event], *, kind: str,
-                        compare_sim: bool = True) -> tuple[Recording, dict[str, Any]]:
+                        compare_sim: bool = True, watched: Watched | None = None) -> tuple[Recording, dict[str, Any]]:
     """timeseries.csv, events.csv (the recording's events, plus those applied from outside the fleet that
-    the recorder missed) and metrics.json of a fleet run, from d/recording.mcap."""
+    the recorder missed) and metrics.json of a fleet run, from d/recording.mcap.  With what a conductor
+    watched while the run went on, metrics.json has the run's realtime verdict (sim.fleet.judge)."""
     rec = read_recording(d / "recording.mcap")
     ts = rec.timeseries(sc.robot_ids)
     rundir.write_timeseries(d, ts)
     seen = set(rec.events)
     rundir.write_events(d, sorted(list(rec.events) + [e for e in extra_events if e not in seen], key=lambda e: e[0]))
-    metrics = fleet_metrics(sc, rec, ts)
+    windows = robot_windows(sc, sc.duration_s, watched.late_s if watched is not None else None)
+    metrics = fleet_metrics(sc, rec, ts, live_at_end(windows, sc.duration_s))
     metrics["kind"] = kind
-    if compare_sim and ts.t.size:
-        metrics["difference_from_sim"] = compare_with_sim(sc, ts, sc.duration_s)
+    if compare_sim and ts.t.size and "t_final_s" in metrics:
+        # at the last time every live robot reached: where the fleet's final values are taken
+        metrics["difference_from_sim"] = compare_with_sim(sc, ts.until(metrics["t_final_s"]), sc.duration_s)
+    if watched is not None:
+        metrics["realtime"] = judge_run(
+            sc, watched.time_scale, rec.telemetry, duration_s=sc.duration_s, windows=windows, latest=watched.latest,
+            max_lag_wall_s=watched.max_lag_wall_s, interrupted=watched.interrupted).as_dict()
     rundir.write_json(d / "metrics.json", metrics)
     return rec, metrics
 
@@ -65,7 +73,9 @@ def compare_with_sim(sc: Scenario, ts: Timeseries, duration_s: float) -> dict[st
             "max_abs_gamma_diff": nmax(dg), "max_abs_speed_diff_mps": nmax(dv)}
 
 
-def fleet_metrics(sc: Scenario, rec: Recording, ts: Timeseries) -> dict[str, Any]:
+def fleet_metrics(sc: Scenario, rec: Recording, ts: Timeseries, live: tuple[str, ...] | None = None) -> dict[str, Any]:
+    """The metrics of the recording, final values at the last time every live robot (default: every
+    robot of the scenario) reached, and the robots' own counters."""
     per_robot = {}
     for r in sc.robot_ids:
         last = rec.last_telemetry(r)
@@ -73,8 +83,9 @@ def fleet_metrics(sc: Scenario, rec: Recording, ts: Timeseries) -> dict[str, Any
                                                   "rx", "drops", "degree", "age_ticks")}
     vd_count = sum(int(p["vd_out_of_range"] or 0) for p in per_robot.values())
     if ts.t.size == 0:
-        return {"kind": "fleet", "robots": per_robot, "error": "no telemetry was recorded"}
-    m = scenario_metrics(sc, ts, vd_count)
+        return {"kind": "fleet", "robots": per_robot, "error": "no telemetry was recorded",
+                "robots_without_data": list(sc.robot_ids)}
+    m = scenario_metrics(sc, ts, vd_count, live=live if live is not None else sc.robot_ids)
     # telemetry lost on the way (dropped under congestion): holes between a robot's first and last sample
     missing = {}
     for i, r in enumerate(ts.robots):
