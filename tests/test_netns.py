@@ -199,10 +199,14 @@ def _sim_t(ns: int, meta: dict) -> float:
 def test_kernel_partition_heals(procs, tmp_path):
     """scenarios/hosts/kernel-partition.toml: r1, r2 on h1, r3, r4 on h2, partitioned in [20, 40) s."""
     out = tmp_path / "run"
-    p = _up(procs, out, "--duration", "80", scenario="scenarios/hosts/kernel-partition.toml")
+    # --allow-lag: the judge (sim.fleet.judge) rightly says the cut links lost messages
+    p = _up(procs, out, "--duration", "80", "--allow-lag", scenario="scenarios/hosts/kernel-partition.toml")
     output, _ = p.communicate(timeout=300)
     assert p.returncode == 0, output.decode(errors="replace")
     meta = read_json(out / "meta.json")
+    received = read_json(out / "metrics.json")["realtime"]["received_fraction"]
+    cross = {"r1->r4", "r4->r1", "r2->r3", "r3->r2"}
+    assert all(received[k] < 0.9 for k in cross) and all(received[k] > 0.95 for k in set(received) - cross)
     events = list(csv.DictReader(open(out / "events.csv")))
     kernel = [e for e in events if e["detail"].startswith("by=kernel")]
     assert [e["kind"] for e in kernel] == ["net_partition", "net_partition_end"]
