@@ -6,6 +6,7 @@ import argparse
 import os
 import sys
 import time
+from dataclasses import replace
 from typing import Sequence
 
 from agent.zconfig import DEFAULT_ROUTER
@@ -143,7 +144,8 @@ def cmd_agent(args: argparse.Namespace) -> int:
 def cmd_router(args: argparse.Namespace) -> int:
     from sim.fleet.router import run_router
 
-    return run_router(tuple(args.listen or (DEFAULT_ROUTER,)), exit_on=args.exit_on)
+    return run_router(tuple(args.listen or (DEFAULT_ROUTER,)), exit_on=args.exit_on,
+                      connect=tuple(args.connect or ()), lease_ms=args.lease_ms, max_links=args.max_links)
 
 
 def cmd_record(args: argparse.Namespace) -> int:
@@ -151,6 +153,28 @@ def cmd_record(args: argparse.Namespace) -> int:
 
     return run_recorder(args.fleet, list(args.connect or ()), args.out, mode=args.mode, listen=list(args.listen or ()),
                         connect_retry=args.connect_retry, scenario=args.scenario)
+
+
+def _hosts_options(args: argparse.Namespace) -> dict[str, object]:
+    """--hosts K --netns [--transport]: checked here, one line and exit 2 when it cannot run."""
+    if not args.netns:
+        if args.hosts or args.transport != "tcp":
+            raise InputError([Problem("pathsync up", "--hosts", "--hosts and --transport need --netns "
+                                      "(the hosts are network namespaces)")])
+        return {}
+    from sim.fleet.netns import MAX_HOSTS, NetnsError, check_prerequisites
+
+    if args.hosts is not None and not 1 <= args.hosts <= MAX_HOSTS:
+        raise InputError([Problem("pathsync up", "--hosts", f"must be between 1 and {MAX_HOSTS}, got {args.hosts}")])
+
+    if args.mode == "peer" or args.secure:
+        raise InputError([Problem("pathsync up", "--netns", "runs a router per host: not with --mode peer "
+                                  "or --secure")])
+    try:
+        check_prerequisites()
+    except NetnsError as exc:
+        raise InputError([Problem("pathsync up", "--netns", str(exc))]) from None
+    return {"hosts": args.hosts or 1, "netns": True, "transport": args.transport}
 
 
 def cmd_up(args: argparse.Namespace) -> int:
@@ -169,7 +193,7 @@ def cmd_up(args: argparse.Namespace) -> int:
     opts = FleetOptions(time_scale=args.time_scale, duration_s=args.duration, mode=args.mode, port=args.port,
                         late_s=late, compare_sim=not args.no_compare, publish_rate_hz=args.publish_rate,
                         compensate_delay=args.compensate_delay, stagger=args.stagger, secure=args.secure,
-                        live=args.live, allow_lag=args.allow_lag)
+                        live=args.live, allow_lag=args.allow_lag, **_hosts_options(args))
     if args.live:
         try:
             host_port(args.live)
@@ -177,6 +201,17 @@ def cmd_up(args: argparse.Namespace) -> int:
             raise InputError([Problem("pathsync up", "--live", str(exc))]) from None
     if args.live and (args.secure or args.mode == "peer"):
         raise InputError([Problem("pathsync up", "--live", "works in client mode without --secure only")])
+    if opts.netns and sc.hosts:  # the scenario places its robots itself
+        k = max(sc.hosts.values())
+        if args.hosts and args.hosts != k:
+            raise InputError([Problem(args.scenario, "hosts", f"places the robots on {k} hosts: --hosts "
+                                      f"{args.hosts} disagrees (leave it out)")])
+        opts = replace(opts, hosts=k)
+    if opts.netns:  # the kernel faults between hosts, checked before anything starts
+        from sim.fleet.kernelfaults import parse_net_faults
+
+        parse_net_faults(sc.faults.raw if sc.faults else None, args.scenario, opts.hosts)
+    from sim.fleet.netns import NetnsError
     from sim.fleet.secure import SecureError
 
     try:
@@ -187,6 +222,9 @@ def cmd_up(args: argparse.Namespace) -> int:
     except SecureError as exc:  # before any process started
         print(f"pathsync up: {exc}", file=sys.stderr)
         return 1
+    except NetnsError as exc:  # the hosts' namespaces could not be made (nothing of them is left)
+        print(f"pathsync up: --netns: {exc}", file=sys.stderr)
+        return 2
     print(summary_line(d, metrics))
     from sim.fleet.judge import EXIT_LAG, OVERRAN, verdict_lines
 
@@ -273,6 +311,12 @@ def _add_router(sub) -> None:
     ro = sub.add_parser("router", help="run a Zenoh router (mode router)")
     ro.add_argument("--listen", action="append", metavar="ENDPOINT", help=f"default {DEFAULT_ROUTER}")
     ro.add_argument("--exit-on", metavar="KEY", help="exit when something is put on this key")
+    ro.add_argument("--connect", action="append", metavar="ENDPOINT",
+                    help="another router to link to (a mesh of routers, one per host), retried until it answers")
+    ro.add_argument("--lease-ms", type=int, metavar="MS", help="a silent link is lost after this long "
+                    "(default: Zenoh's)")
+    ro.add_argument("--max-links", type=int, metavar="N", help="links per Zenoh transport (2: tcp and udp "
+                    "to the same router, best-effort traffic on udp)")
     ro.set_defaults(func=cmd_router)
 
 
@@ -316,6 +360,12 @@ def _add_up(sub) -> None:
                         "(client mode only)")
     u.add_argument("--live", nargs="?", const=DEFAULT_LIVE, metavar="HOST:PORT",
                    help=f"serve the fleet to Foxglove over WebSocket (`pathsync live`; default {DEFAULT_LIVE})")
+    u.add_argument("--hosts", type=int, metavar="K", help="with --netns: place the robots round-robin on K "
+                   "hosts, each a network namespace with its own router")
+    u.add_argument("--netns", action="store_true", help="emulate the hosts as Linux network namespaces "
+                   "(needs root and nft; the test subnet 10.77.0.0/24 exists only inside them)")
+    u.add_argument("--transport", choices=("tcp", "udp"), default="tcp",
+                   help="with --netns: the links to and between the routers (udp: best effort)")
     u.set_defaults(func=cmd_up)
 
 

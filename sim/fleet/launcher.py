@@ -16,23 +16,32 @@ Ctrl-C or SIGTERM cancels the current phase (start-up or run); shutdown always r
 with the launcher even when it is SIGKILLed (PR_SET_PDEATHSIG).  Then the run directory is written
 from the recording (`sim.fleet.outcome`); meta.json records the seed, the [faults] table and every
 process, restarted ones with their own PID.
+
+With `--netns` (`sim.fleet.hosts`, `sim.fleet.netns`) the run happens on emulated hosts: the
+namespaces are made before start-up and removed after shutdown, whatever happened; each host's
+router, the recorder on host 1 and every agent in its host's namespace; the scenario's
+[[faults.net]] entries are played as nftables rules (`sim.fleet.kernelfaults`), events by "kernel".
 """
 
 from __future__ import annotations
 
 import asyncio
+import json
 import os
 import signal
 import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Coroutine
+from typing import Any, Callable, Coroutine
 
-from agent.zconfig import zenoh_config
+from agent.zconfig import EXTRA_ENV, zenoh_config
 from sim.engine.nodefaults import apply, planned_changes
+from sim.fleet import kernelfaults
+from sim.fleet.hosts import HostsPlan, age_percentiles, cross_host_links, round_robin, start_hosts
 from sim.fleet.judge import OVERRAN, LagWatch, Watched, robot_windows, sample_t
 from sim.fleet.monitor import FleetMonitor
+from sim.fleet.netns import HostNet
 from sim.fleet.outcome import write_fleet_outputs
 from sim.fleet.secure import MONITOR, SecretsDir, refuse_peer_mode, user_of
 from sim.fleet.signals import SignalFaults
@@ -67,6 +76,9 @@ class FleetOptions:
     compensate_delay: bool = False
     stagger: bool = False  # robot i of N ticks at n dt + (i / N) dt / 2: not all at once
     secure: bool = False  # per-process credentials, the router's access control and TLS (sim.fleet.secure)
+    hosts: int = 0  # > 0 with netns: that many emulated hosts, one router each (sim.fleet.hosts)
+    netns: bool = False
+    transport: str = "tcp"  # across hosts: the agents' and the router mesh's links (tcp | udp)
     live: str | None = None  # HOST:PORT of the Foxglove live view (sim.fleet.live), or None for none
     allow_lag: bool = False  # a run that did not hold real time (sim.fleet.judge) still exits 0
 
@@ -77,6 +89,8 @@ class Infrastructure:
 
     connect: list[str]
     peer_ports: dict[str, int]
+    connect_of: dict[str, list[str]] = field(default_factory=dict)  # across hosts: the robot's own router
+    prefix_of: dict[str, list[str]] = field(default_factory=dict)  # across hosts: runs it in its namespace
 
 
 class AgentCommand:
@@ -112,9 +126,9 @@ class AgentCommand:
             for j in sc.topology.neighbours(robot):
                 if sc.topology.index[j] < sc.topology.index[robot]:
                     args += ["--connect", f"tcp/127.0.0.1:{ports[j]}"]
-        for ep in self.infra.connect:
+        for ep in self.infra.connect_of.get(robot, self.infra.connect):
             args += ["--connect", ep]
-        return cli_command(*args)
+        return self.infra.prefix_of.get(robot, []) + cli_command(*args)
 
 
 class Launcher:
@@ -132,10 +146,19 @@ class Launcher:
         self.router_ep = ""
         self._launched = 0.0  # time.monotonic() at the start: startup_s is from then to the epoch
         self._phase: asyncio.Task[Any] | None = None  # what Ctrl-C / SIGTERM cancels
+        self.hosts: HostsPlan | None = None
+        self.net_faults: tuple[kernelfaults.NetFault, ...] = ()
         self.lag: LagWatch | None = None  # sim.fleet.judge: how far each robot fell behind wall time x K
         self.latest: dict[str, dict[str, Any]] = {}  # the monitor's newest telemetry of each robot
 
     async def run(self) -> dict[str, Any]:
+        if self.opts.netns:
+            with HostNet(self.out.name, self.opts.hosts) as net:  # removed at the end, whatever happens
+                placement = self.sc.hosts or round_robin(self.sc.robot_ids, self.opts.hosts)
+                self.hosts = HostsPlan(net, placement, self.opts.transport)
+                self.net_faults = kernelfaults.parse_net_faults(self.sc.faults.raw if self.sc.faults else None,
+                                                                str(self.out / "scenario.toml"), self.opts.hosts)
+                return await self._run()
         if not self.opts.secure:
             return await self._run()
         with SecretsDir(self.sc) as self.secrets:  # removed at the end, whatever happens
@@ -152,6 +175,8 @@ class Launcher:
         started = time.time()
         self._launched = time.monotonic()
         env_for = None if self.secrets is None else (lambda role, name: self.secrets.env(user_of(role, name)))
+        if self.hosts is not None and self.hosts.agent_extra(self.sc.fleet):
+            env_for = self._agent_extra_env()
         sup = Supervisor(env_for)
         try:
             await self._fleet(sup)
@@ -162,12 +187,20 @@ class Launcher:
         return {"epoch_unix": self.epoch, "router_endpoint": None if self.opts.mode == "peer" else self.router_ep,
                 "mode": self.opts.mode, "time_scale": self.opts.time_scale, "wall_time_s": time.time() - started,
                 "startup_s": self.started_s,
-                "processes": [{"role": c.role, "name": c.name, "pid": c.pid, "returncode": c.proc.returncode}
-                              for c in sup.children],
+                "processes": [{"role": c.role, "name": c.name, "pid": c.pid, "returncode": c.proc.returncode,
+                               **(self.hosts.where(c.role, c.name) if self.hosts else {})} for c in sup.children],
+                "hosts": self.hosts.summary() if self.hosts else None,
                 "interrupted": self.interrupted or None,
                 "secure": plan.summary() if plan else None,
                 "faults": {"seed": sc.seed, "table": sc.faults.raw, "node_faults": [list(e) for e in self.fault_events]}
                 if sc.faults is not None else None}
+
+    def _agent_extra_env(self) -> Callable[[str, str], dict[str, str]]:
+        """The agents' own Zenoh entries (sim.fleet.hosts.HostsPlan.agent_extra), as a file they read."""
+        assert self.hosts is not None
+        path = self.logs / "agent-zenoh-extra.json"
+        path.write_text(json.dumps(self.hosts.agent_extra(self.sc.fleet)))
+        return lambda role, name: {EXTRA_ENV: str(path)} if role == "agent" else {}
 
     def _interrupt(self, sig: int) -> None:
         self.interrupted = signal.Signals(sig).name
@@ -215,6 +248,12 @@ class Launcher:
         """The router (client mode) and the recorder, each ready; the monitor's session configuration."""
         sc, logs = self.sc, self.logs
         plan = self.secrets.plan if self.secrets is not None else None
+        if self.hosts is not None:
+            await start_hosts(sup, self.hosts, logs, sc.fleet, self.out / "recording.mcap", READY_TIMEOUT_S)
+            self.router_ep = self.hosts.monitor_endpoint()
+            infra = Infrastructure([], {}, {r: self.hosts.agent_connect(r) for r in sc.robot_ids},
+                                   {r: self.hosts.prefix(self.hosts.placement[r]) for r in sc.robot_ids})
+            return infra, zenoh_config("client", connect=[self.router_ep])
         if self.opts.mode == "peer":
             # no router: robots link only to their neighbours, plus the recorder and this monitor
             rec_ep, mon_ep = (f"tcp/127.0.0.1:{free_port()}" for _ in range(2))
@@ -271,6 +310,9 @@ class Launcher:
             for ch in changes:
                 if ch.kind == "restart":
                     tasks.append(tg.create_task(faults.prepare_ahead(ch, self.epoch + ch.t / k)))
+            if self.hosts is not None and self.net_faults:
+                tasks.append(tg.create_task(kernelfaults.play(self.hosts.net, self.net_faults, self.epoch, k,
+                                                              lambda *e: self._kernel_event(monitor, *e))))
             scheduled = [tg.create_task(self._start_late(sup, faults, command, late)),
                          tg.create_task(self._play_faults(monitor, faults, changes))]
             end = self.epoch + (self.duration_s + max(self.opts.late_s.values(), default=0.0)) / k
@@ -283,6 +325,12 @@ class Launcher:
             finally:
                 for t in tasks + scheduled:
                     t.cancel()
+
+    def _kernel_event(self, monitor: FleetMonitor, kind: str, hosts: str, detail: str) -> None:
+        t = monitor.sim_time(self.opts.time_scale)
+        detail = f"by=kernel; {detail}"  # events.csv has no by column: the kernel's events say it here
+        self.fault_events.append((t, kind, hosts, detail))
+        monitor.put_event(t, kind, hosts, detail, by="kernel")
 
     async def _until_ended(self, sup: Supervisor, scheduled: list[asyncio.Task[None]]) -> None:
         """Until every agent process has ended and nothing more is scheduled to start."""
@@ -369,6 +417,12 @@ def run_fleet(sc: Scenario, out: str | os.PathLike[str], opts: FleetOptions) -> 
     launch = asyncio.run(launcher.run())
     rec, metrics = write_fleet_outputs(sc_run, d, launcher.fault_events, kind="fleet", compare_sim=opts.compare_sim,
                                        watched=launcher.watched())
+    if launcher.hosts is not None:
+        metrics["s_across_hosts"] = cross_host_links(metrics.get("robots", {}), launcher.hosts.placement,
+                                                     {r: sc_run.topology.neighbours(r) for r in sc_run.robot_ids})
+        metrics["s_age_at_use"] = age_percentiles([p.get("age_ticks") or {} for p in metrics.get("robots", {}).values()],
+                                                   sc_run.dt_s)
+        rundir.write_json(d / "metrics.json", metrics)
     rundir.write_json(d / "meta.json", rundir.meta(sc_run, kind="fleet", started_unix=t0, **launch,
                                                    recording={"messages": rec.messages, "truncated": rec.truncated}))
     rundir.finish(d)
