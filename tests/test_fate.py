@@ -9,6 +9,7 @@ The laws are also compiled with numba and must give the very same numbers.
 from __future__ import annotations
 
 import math
+import random
 
 import numpy as np
 import pytest
@@ -91,8 +92,10 @@ def test_chain_state_at_a_seq_does_not_depend_on_the_path_to_it():
     a = GilbertElliottState(FT.seed_key(3), link_key(("r1", "r2")))
     forward = [a.lost(0, ge, q) for q in range(1, 10001)]
     b = GilbertElliottState(FT.seed_key(3), link_key(("r1", "r2")))
-    b.lost(0, ge, 9000)  # far ahead first (checkpoints on the way), then everything from the start
-    assert [b.lost(0, ge, q) for q in range(1, 10001)] == forward
+    b.lost(0, ge, 9000)  # far ahead first (checkpoints on the way), then back, out of order, over the checkpoints
+    sample = [*range(1, 10001, 97), *range(4090, 4102), *range(8186, 8198)]
+    random.Random(1).shuffle(sample)
+    assert [b.lost(0, ge, q) for q in sample] == [forward[q - 1] for q in sample]
     assert sum(forward) > 100  # the chain did go bad
 
 

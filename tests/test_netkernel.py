@@ -34,6 +34,7 @@ REPO = Path(__file__).resolve().parent.parent
 FAULT_FILES = sorted((REPO / "scenarios" / "faults").glob("*.toml"))
 ROBOTS = ("r1", "r2", "r3", "r4")
 TOL = 1e-9
+LARGE_FLEET_S = 8.0
 
 
 def test_kernel_constants_are_the_nodes():
@@ -52,8 +53,10 @@ def read_ts(path: Path) -> tuple[list[list[str]], np.ndarray]:
 @pytest.mark.parametrize("path", FAULT_FILES, ids=lambda p: p.stem)
 def test_fault_scenarios_give_the_same_run_directory(path, tmp_path):
     sc = load_scenario(path)
-    a, ma = run_netsim(sc, tmp_path / "nodes", engine="nodes")
-    b, mb = run_netsim(sc, tmp_path / "compiled", engine="compiled")
+    # the 64-robot sweep scenario over its first seconds only: the nodes engine takes a minute for all of it
+    duration = LARGE_FLEET_S if len(sc.robots) > 16 else None
+    a, ma = run_netsim(sc, tmp_path / "nodes", engine="nodes", duration_s=duration)
+    b, mb = run_netsim(sc, tmp_path / "compiled", engine="compiled", duration_s=duration)
     assert (a / "events.csv").read_bytes() == (b / "events.csv").read_bytes()
     ka, va = read_ts(a / "timeseries.csv")
     kb, vb = read_ts(b / "timeseries.csv")
