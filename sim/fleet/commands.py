@@ -1,0 +1,264 @@
+"""The fleet's subcommands: `pathsync agent`, `router`, `record`, `up` and `live`, their arguments and
+what each does with them.  Registered by `sim.cli.build_parser`; light at import, since every robot,
+router and recorder process parses its command line through it."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from dataclasses import replace
+
+from agent.zconfig import DEFAULT_ROUTER
+from sim.args import positive, robot_seconds
+from sim.fleet.live import DEFAULT_LIVE, host_port
+from sim.results.summary import summary_line
+from topology.fields import InputError, Problem
+
+
+def cmd_agent(args: argparse.Namespace) -> int:
+    from agent.process import AgentOptions, run_agent
+    from sim.scenario import load_scenario
+
+    sc = load_scenario(args.scenario)
+    if args.robot not in sc.topology.index:
+        raise InputError([Problem(args.scenario, "robots", f"no robot {args.robot!r} in this scenario "
+                                  f"(robots: {', '.join(sc.robot_ids)})")])
+    mode = args.mode
+    if args.epoch == "now":
+        epoch: float | None = time.time()
+    elif args.epoch == "announce":
+        epoch = None
+    else:
+        try:
+            epoch = float(args.epoch)
+        except ValueError:
+            raise InputError([Problem("--epoch", "", f"expected Unix seconds, 'now' or 'announce', got {args.epoch!r}")]) from None
+    if not 0.0 <= args.tick_offset < sc.dt_s:
+        raise InputError([Problem("--tick-offset", "", f"must be at least 0 and below the control step dt_s = "
+                                  f"{sc.dt_s:g}, got {args.tick_offset:g}")])
+    connect = tuple(args.connect) if args.connect else (() if mode == "peer" else (DEFAULT_ROUTER,))
+    resume = resume_file = None
+    if args.resume_state is not None and args.resume_state.startswith("@"):
+        resume_file = args.resume_state[1:]
+    elif args.resume_state is not None:
+        import json
+
+        from agent.process import RESUME_KEYS
+
+        try:
+            resume = json.loads(args.resume_state)
+            ok = isinstance(resume, dict) and all(isinstance(resume.get(k), (int, float)) and
+                                                  not isinstance(resume.get(k), bool) for k in RESUME_KEYS)
+        except ValueError:
+            ok = False
+        if not ok:
+            raise InputError([Problem("--resume-state", "", "expected a JSON object with numbers "
+                                      + ", ".join(RESUME_KEYS))])
+    opts = AgentOptions(robot=args.robot, mode=mode, connect=connect, listen=tuple(args.listen or ()),
+                        time_scale=args.time_scale, epoch_unix=epoch, duration_s=args.duration,
+                        compensate_delay=args.compensate_delay, resume_state=resume, resume_file=resume_file,
+                        start_at_s=args.start_at, tick_offset_s=args.tick_offset, connect_retry=args.connect_retry,
+                        **({"publish_rate_hz": args.publish_rate} if args.publish_rate else {}))
+    return run_agent(sc.robot_config(args.robot), opts)
+
+
+def cmd_router(args: argparse.Namespace) -> int:
+    from sim.fleet.router import run_router
+
+    return run_router(tuple(args.listen or (DEFAULT_ROUTER,)), exit_on=args.exit_on,
+                      connect=tuple(args.connect or ()), lease_ms=args.lease_ms, max_links=args.max_links)
+
+
+def cmd_record(args: argparse.Namespace) -> int:
+    from sim.fleet.recorder import run_recorder
+
+    return run_recorder(args.fleet, list(args.connect or ()), args.out, mode=args.mode, listen=list(args.listen or ()),
+                        connect_retry=args.connect_retry, scenario=args.scenario)
+
+
+def _hosts_options(args: argparse.Namespace) -> dict[str, object]:
+    """--hosts K --netns [--transport]: checked here, one line and exit 2 when it cannot run."""
+    if not args.netns:
+        if args.hosts or args.transport != "tcp":
+            raise InputError([Problem("pathsync up", "--hosts", "--hosts and --transport need --netns "
+                                      "(the hosts are network namespaces)")])
+        return {}
+    from sim.fleet.netns import MAX_HOSTS, NetnsError, check_prerequisites
+
+    if args.hosts is not None and not 1 <= args.hosts <= MAX_HOSTS:
+        raise InputError([Problem("pathsync up", "--hosts", f"must be between 1 and {MAX_HOSTS}, got {args.hosts}")])
+
+    if args.mode == "peer" or args.secure:
+        raise InputError([Problem("pathsync up", "--netns", "runs a router per host: not with --mode peer "
+                                  "or --secure")])
+    try:
+        check_prerequisites()
+    except NetnsError as exc:
+        raise InputError([Problem("pathsync up", "--netns", str(exc))]) from None
+    return {"hosts": args.hosts or 1, "netns": True, "transport": args.transport}
+
+
+def cmd_up(args: argparse.Namespace) -> int:
+    from sim.fleet.launcher import FleetError, FleetOptions, run_fleet
+    from sim.scenario import load_scenario
+
+    sc = load_scenario(args.scenario)
+    late = dict(args.late or ())
+    unknown = [r for r in late if r not in sc.topology.index]
+    if unknown:
+        raise InputError([Problem(args.scenario, "robots", f"--late names no robot of this scenario: {unknown[0]!r}")])
+    if args.secure and args.mode == "peer":
+        from sim.fleet.secure import PEER_MODE_MESSAGE
+
+        raise InputError([Problem("pathsync up", "", PEER_MODE_MESSAGE)])
+    opts = FleetOptions(time_scale=args.time_scale, duration_s=args.duration, mode=args.mode, port=args.port,
+                        late_s=late, compare_sim=not args.no_compare, publish_rate_hz=args.publish_rate,
+                        compensate_delay=args.compensate_delay, stagger=args.stagger, secure=args.secure,
+                        live=args.live, allow_lag=args.allow_lag, **_hosts_options(args))
+    if args.live:
+        try:
+            host_port(args.live)
+        except argparse.ArgumentTypeError as exc:
+            raise InputError([Problem("pathsync up", "--live", str(exc))]) from None
+    if args.live and (args.secure or args.mode == "peer"):
+        raise InputError([Problem("pathsync up", "--live", "works in client mode without --secure only")])
+    if opts.netns and sc.hosts:  # the scenario places its robots itself
+        k = max(sc.hosts.values())
+        if args.hosts and args.hosts != k:
+            raise InputError([Problem(args.scenario, "hosts", f"places the robots on {k} hosts: --hosts "
+                                      f"{args.hosts} disagrees (leave it out)")])
+        opts = replace(opts, hosts=k)
+    if opts.netns:  # the kernel faults between hosts, checked before anything starts
+        from sim.fleet.kernelfaults import parse_net_faults
+
+        parse_net_faults(sc.faults.raw if sc.faults else None, args.scenario, opts.hosts)
+    from sim.fleet.netns import NetnsError
+    from sim.fleet.secure import SecureError
+
+    try:
+        d, metrics, complete = run_fleet(sc, args.out, opts)
+    except FleetError as exc:
+        print(f"pathsync up: {exc} (logs in {args.out}/logs)", file=sys.stderr)
+        return 1
+    except SecureError as exc:  # before any process started
+        print(f"pathsync up: {exc}", file=sys.stderr)
+        return 1
+    except NetnsError as exc:  # the hosts' namespaces could not be made (nothing of them is left)
+        print(f"pathsync up: --netns: {exc}", file=sys.stderr)
+        return 2
+    print(summary_line(d, metrics))
+    from sim.fleet.judge import EXIT_LAG, OVERRAN, verdict_lines
+
+    realtime = metrics.get("realtime") or {}
+    if not complete and realtime.get("interrupted") != OVERRAN:  # Ctrl-C, SIGTERM
+        return 130
+    for line in verdict_lines(realtime):
+        print(line, file=sys.stderr)
+    return EXIT_LAG if not realtime.get("held", False) and not args.allow_lag else 0
+
+
+def cmd_live(args: argparse.Namespace) -> int:
+    from sim.fleet.live import run_live
+
+    return run_live(args.fleet, list(args.connect or ()), args.listen, scenario=args.scenario, mode=args.mode)
+
+
+def add_agent(sub) -> None:
+    a = sub.add_parser("agent", help="run one robot process")
+    a.add_argument("scenario")
+    a.add_argument("--robot", required=True, help="robot id")
+    a.add_argument("--connect", action="append", metavar="ENDPOINT",
+                   help=f"Zenoh endpoint to connect to (repeatable; default {DEFAULT_ROUTER} in client mode)")
+    a.add_argument("--listen", action="append", metavar="ENDPOINT", help="endpoint to listen on (peer mode)")
+    a.add_argument("--mode", choices=("client", "peer"), default="client")
+    a.add_argument("--time-scale", type=positive, default=1.0, metavar="K", help="run at real time x K")
+    a.add_argument("--epoch", help="shared start epoch: Unix seconds, 'now', or 'announce' to wait for a "
+                   "launcher to announce it (default: now)", default="now")
+    a.add_argument("--duration", type=positive, help="simulated seconds (default: the scenario's)")
+    a.add_argument("--publish-rate", type=positive, metavar="HZ", help="s messages per simulated second "
+                   "(default 50, at most one per control step)")
+    a.add_argument("--compensate-delay", action="store_true",
+                   help="predict each neighbour's s forward from its timestamp at the nominal rate")
+    a.add_argument("--resume-state", metavar="JSON", help="start from this state (a restart that resumes): "
+                   '{"x", "y", "psi", "v", "r", "s"} as in telemetry, or @FILE holding it, read at the start')
+    a.add_argument("--start-at", type=float, metavar="T", help="stay off the wire until simulated time T "
+                   "(a restarted process started ahead of time; needs --epoch)")
+    a.add_argument("--tick-offset", type=float, default=0.0, metavar="T",
+                   help="run each control tick T simulated seconds after its time n dt (0 <= T < dt)")
+    a.add_argument("--connect-retry", action="store_true", help="wait, retrying, until a --connect endpoint "
+                   "answers (a container started before its router)")
+    a.set_defaults(func=cmd_agent)
+
+
+def add_router(sub) -> None:
+    ro = sub.add_parser("router", help="run a Zenoh router (mode router)")
+    ro.add_argument("--listen", action="append", metavar="ENDPOINT", help=f"default {DEFAULT_ROUTER}")
+    ro.add_argument("--exit-on", metavar="KEY", help="exit when something is put on this key")
+    ro.add_argument("--connect", action="append", metavar="ENDPOINT",
+                    help="another router to link to (a mesh of routers, one per host), retried until it answers")
+    ro.add_argument("--lease-ms", type=int, metavar="MS", help="a silent link is lost after this long "
+                    "(default: Zenoh's)")
+    ro.add_argument("--max-links", type=int, metavar="N", help="links per Zenoh transport (2: tcp and udp "
+                    "to the same router, best-effort traffic on udp)")
+    ro.set_defaults(func=cmd_router)
+
+
+def add_record(sub) -> None:
+    rc = sub.add_parser("record", help="record a fleet to MCAP (started by `up`)")
+    rc.add_argument("--fleet", required=True)
+    rc.add_argument("--connect", action="append", metavar="ENDPOINT")
+    rc.add_argument("--listen", action="append", metavar="ENDPOINT")
+    rc.add_argument("--mode", choices=("client", "peer"), default="client")
+    rc.add_argument("--out", required=True, help="the .mcap file to write")
+    rc.add_argument("--connect-retry", action="store_true", help="wait, retrying, until a --connect endpoint answers")
+    rc.add_argument("--scenario", help="also record the Foxglove scene of this scenario's fleet (default: the "
+                                       "scenario.toml beside --out, if any)")
+    rc.set_defaults(func=cmd_record)
+
+
+def add_up(sub) -> None:
+    u = sub.add_parser("up", help="run the fleet: router, recorder and one process per robot")
+    u.add_argument("scenario")
+    u.add_argument("--out", required=True, help="run directory to write")
+    u.add_argument("--time-scale", type=positive, default=1.0, metavar="K", help="run at real time x K")
+    u.add_argument("--duration", type=positive, help="simulated seconds (default: the scenario's)")
+    u.add_argument("--mode", choices=("client", "peer"), default="client",
+                   help="client: every robot links to one router (default); peer: robots link only to their "
+                        "neighbours")
+    u.add_argument("--port", type=int, help="router port (default: a free port)")
+    u.add_argument("--late", type=robot_seconds, action="append", metavar="ROBOT=SECONDS",
+                   help="start this robot's process that many simulated seconds after the others")
+    u.add_argument("--no-compare", action="store_true", help="skip the comparison with `pathsync sim`")
+    u.add_argument("--publish-rate", type=positive, metavar="HZ",
+                   help="s messages per simulated second (default 50, at most one per control step)")
+    u.add_argument("--compensate-delay", action="store_true",
+                   help="agents predict each neighbour's s forward from its timestamp")
+    u.add_argument("--stagger", action="store_true",
+                   help="spread the robots' ticks over the first half of each control step, so that they do "
+                        "not all compute and send at the same instant")
+    u.add_argument("--allow-lag", action="store_true",
+                   help="exit 0 even if the run did not hold real time (metrics.json's realtime section says why)")
+    u.add_argument("--secure", action="store_true",
+                   help="per-process Zenoh credentials, default-deny access control at the router, TLS links "
+                        "(client mode only)")
+    u.add_argument("--live", nargs="?", const=DEFAULT_LIVE, metavar="HOST:PORT",
+                   help=f"serve the fleet to Foxglove over WebSocket (`pathsync live`; default {DEFAULT_LIVE})")
+    u.add_argument("--hosts", type=int, metavar="K", help="with --netns: place the robots round-robin on K "
+                   "hosts, each a network namespace with its own router")
+    u.add_argument("--netns", action="store_true", help="emulate the hosts as Linux network namespaces "
+                   "(needs root and nft; the test subnet 10.77.0.0/24 exists only inside them)")
+    u.add_argument("--transport", choices=("tcp", "udp"), default="tcp",
+                   help="with --netns: the links to and between the routers (udp: best effort)")
+    u.set_defaults(func=cmd_up)
+
+
+def add_live(sub) -> None:
+    lv = sub.add_parser("live", help="serve a fleet's scene, plots and events to Foxglove (started by `up --live`)")
+    lv.add_argument("--fleet", required=True)
+    lv.add_argument("--connect", action="append", metavar="ENDPOINT")
+    lv.add_argument("--mode", choices=("client", "peer"), default="client")
+    lv.add_argument("--listen", type=host_port, default=DEFAULT_LIVE, metavar="HOST:PORT",
+                    help=f"the WebSocket server's address (default {DEFAULT_LIVE})")
+    lv.add_argument("--scenario", help="the fleet's scenario: its paths are drawn in the scene")
+    lv.set_defaults(func=cmd_live)
