@@ -93,7 +93,8 @@ def main(argv: list[str] | None = None) -> int:
     scenario_file = Path(tempfile.mkdtemp(prefix="pathsync-soak-sc-")) / "soak.toml"
     scenario_file.write_text(tomli_w.dumps(sc.to_dict()))
     cmd = [sys.executable, "-m", "sim.cli", "up", str(scenario_file), "--out", str(out),
-           "--time-scale", repr(args.time_scale), "--duration", repr(wall_s * args.time_scale), "--no-compare"]
+           "--time-scale", repr(args.time_scale), "--duration", repr(wall_s * args.time_scale), "--no-compare",
+           "--allow-lag"]  # it measures leaks, not real time: at time scale 20 the fleet does not hold it (exit 3)
     print("soak:", " ".join(cmd[2:]), flush=True)
     p = subprocess.Popen(cmd, cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
     series: dict[str, list[tuple[float, dict[str, float]]]] = {}
