@@ -99,11 +99,14 @@ def main(argv: list[str] | None = None) -> int:
     p = subprocess.Popen(cmd, cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
     series: dict[str, list[tuple[float, dict[str, float]]]] = {}
     t0 = time.monotonic()
+    seen_agents = False
     try:
         while p.poll() is None:
             now = time.monotonic() - t0
             pids = {p.pid: ("launcher", "launcher")} | {c: name_of(c) for c in children(p.pid)}
-            if series and not any(role == "agent" for role, _ in pids.values()):
+            agents_now = any(role == "agent" for role, _ in pids.values())
+            seen_agents |= agents_now
+            if seen_agents and not agents_now:
                 # the agents are done: what follows is the launcher writing the run directory
                 # (reading the recording, comparing with the simulator), which is not the soak
                 break
