@@ -12,6 +12,7 @@ what each robot counted comes as `counts` (the reference keeps its RobotNode obj
 from __future__ import annotations
 
 from dataclasses import dataclass
+from itertools import repeat
 from typing import Any, Callable
 
 import numpy as np
@@ -126,6 +127,9 @@ class CompiledNetSim:
         self.fleet = fleet_arrays(sc.path_set(), topo.adjacency, topo.degree, sc.coordination(), sc.gains,
                                   sc.speed.vmin_mps, sc.speed.vmax_mps)
         self.max_deg = int(np.diff(ptr).max()) if len(self.robots) else 0
+        self._link_names = [link_name(l) for l in self.links]
+        self._robot_names = np.array(self.robots, dtype=object)
+        self._seq_prefix = np.array([f"{x} seq=" for x in self._link_names], dtype=object)
         for name, mine, theirs in (("FUTURE_TOLERANCE_S", K.FUTURE_TOLERANCE_S, FUTURE_TOLERANCE_S),
                                    ("S_MARGIN_M", K.S_MARGIN_M, S_MARGIN_M),
                                    ("DROP_REPORT_S", K.DROP_REPORT_S, DROP_REPORT_S)):
@@ -234,13 +238,45 @@ class CompiledNetSim:
                               records, self._events)
 
     def _events(self, evi: np.ndarray, evf: np.ndarray) -> list[Event]:
-        """The kernel's records as the reference's (t, kind, robot, detail)."""
-        K, R, L, dt = self.K, self.robots, self.links, self.dt
-        names = [link_name(l) for l in L]
+        """The kernel's records as the reference's (t, kind, robot, detail), in record order.
+
+        The two kinds of nearly every record (a delay per delayed copy, a drop per lost message)
+        are formatted a column at a time (`_delays`, `_drops`); the rest, record by record."""
+        K = self.K
+        kind = evi[:, 1]
+        parts = [self._columns(evi, evf, np.flatnonzero(kind == K.E_DELAY), "delay"),
+                 self._columns(evi, evf, np.flatnonzero(kind == K.E_DROP), "drop"),
+                 self._others(evi, evf, np.flatnonzero((kind != K.E_DELAY) & (kind != K.E_DROP)))]
+        where = np.concatenate([p[0] for p in parts])
+        events = [e for p in parts for e in p[1]]
+        if not where.size:
+            return []
+        order = np.argsort(where, kind="stable").tolist()
+        return [events[k] for k in order]
+
+    def _columns(self, evi: np.ndarray, evf: np.ndarray, rows: np.ndarray, kind: str) -> tuple[np.ndarray, list]:
+        """Delay (`{link} seq={seq} {delay:.6f}`) or drop (`{link} seq={seq} loss|burst`) records."""
+        if not rows.size:
+            return rows, []
+        sel = evi[rows]
+        t = (sel[:, 0] * self.dt).tolist()
+        robots = self._robot_names[sel[:, 2]].tolist()
+        prefix = self._seq_prefix[sel[:, 3]].tolist()
+        seqs = sel[:, 4].tolist()
+        if kind == "delay":
+            details = [f"{a}{b} {v:.6f}" for a, b, v in zip(prefix, seqs, evf[rows].tolist())]
+        else:
+            why = np.where(sel[:, 5] == 1, " loss", " burst").tolist()
+            details = [f"{a}{b}{w}" for a, b, w in zip(prefix, seqs, why)]
+        return rows, list(zip(t, repeat(kind), robots, details))
+
+    def _others(self, evi: np.ndarray, evf: np.ndarray, rows: np.ndarray) -> tuple[np.ndarray, list]:
+        """Every other record, one by one (a messages_dropped record gathers the parts after it)."""
+        K, R, dt = self.K, self.robots, self.dt
+        names = self._link_names
         cut_labels = [c.label for c in self.schedule.cuts]
         out: list[Event] = []
-        rows = evi.tolist()
-        vals = evf.tolist()
+        where: list[int] = []
         parts: list[tuple[str, str, int]] = []
         head: Event | None = None
 
@@ -254,18 +290,15 @@ class CompiledNetSim:
                 head = None
                 parts.clear()
 
-        for (n, kind, robot, a, b, c), v in zip(rows, vals):
+        for row, (n, kind, robot, a, b, c), v in zip(rows.tolist(), evi[rows].tolist(), evf[rows].tolist()):
             if kind == K.E_DROPS_PART:
                 parts.append((R[a], REASONS[b], c))
                 continue
             close_drops()
+            where.append(row)
             t = n * dt
             r = R[robot]
-            if kind == K.E_DELAY:
-                out.append((t, "delay", r, f"{names[a]} seq={b} {v:.6f}"))
-            elif kind == K.E_DROP:
-                out.append((t, "drop", r, f"{names[a]} seq={b} {'loss' if c == 1 else 'burst'}"))
-            elif kind == K.E_DUPLICATE:
+            if kind == K.E_DUPLICATE:
                 out.append((t, "duplicate", r, f"{names[a]} seq={b}"))
             elif kind == K.E_REORDER:
                 out.append((t, "reorder", r, f"{names[a]} seq={b} held"))
@@ -290,8 +323,10 @@ class CompiledNetSim:
                 out.append((t, "pause", r, ""))
             elif kind == K.E_UNPAUSE:
                 out.append((t, "unpause", r, ""))
+            else:  # pragma: no cover - the kernel writes no other kind
+                raise AssertionError(f"unknown event record kind {kind}")
         close_drops()
-        return out
+        return np.array(where, dtype=np.int64), out
 
 
 def simulate_compiled(sc: Scenario, schedule: FaultSchedule | None = None, *, seed: int | None = None,

@@ -173,23 +173,6 @@ class Pool(NamedTuple):
     n: np.ndarray
 
 
-class Work(NamedTuple):
-    """Scratch room, allocated once per kernel call (none inside the tick loop)."""
-
-    partials: np.ndarray
-    delays: np.ndarray
-    gam: np.ndarray
-    comp: np.ndarray
-    idx: np.ndarray
-    counts: np.ndarray
-    skip: np.ndarray
-    order: np.ndarray
-    seqs: np.ndarray
-    ss: np.ndarray
-    ts: np.ndarray
-    qs: np.ndarray
-
-
 @inline
 def _active(w, f, t):
     return w[f, 0] <= t < w[f, 1]
@@ -239,30 +222,6 @@ def correctly_rounded_sum(x, n, partials):
 
 
 @inline
-def _rates(fl, i, y0, y1, y2, y3, y4, y5, deg, nsum):
-    """closed_loop of robot i at (y0 .. y5), its target's frame by its kind of path."""
-    coord = Coordination(fl.lam[i], fl.phi[i], fl.va_hat, fl.vb_hat)
-    j = fl.slot[i]
-    if fl.kind[i] == CIRCLE:
-        c = fl.circles
-        f = circle_frame(CircleParams(c.cx[j], c.cy[j], c.radius[j], c.direction[j], c.start_angle[j]), y5)
-        return closed_loop(y0, y1, y2, y3, y4, y5, f, fl.gains, coord, deg, nsum)
-    if fl.kind[i] == LINE:
-        ln = fl.lines
-        f = line_frame(LineParams(ln.x0[j], ln.y0[j], ln.heading[j]), y5)
-        return closed_loop(y0, y1, y2, y3, y4, y5, f, fl.gains, coord, deg, nsum)
-    if fl.kind[i] == SINE:
-        q = fl.sines
-        f = sine_curvature_frame(SineCurvatureParams(q.x0[j], q.y0[j], q.heading[j], q.c0[j], q.amplitude[j],
-                                                     q.period[j], q.table, q.row[j]), y5)
-        return closed_loop(y0, y1, y2, y3, y4, y5, f, fl.gains, coord, deg, nsum)
-    tb = fl.tables
-    f = table_frame(TableParams(tb.closed[j], tb.length[j], tb.turn[j], tb.offset[j], tb.count[j], tb.row[j],
-                                tb.knots, tb.coef, tb.psi, tb.px, tb.py), y5)
-    return closed_loop(y0, y1, y2, y3, y4, y5, f, fl.gains, coord, deg, nsum)
-
-
-@inline
 def _is_cut(pl, p, t):
     for c in range(pl.cut_w.shape[0]):
         if _active(pl.cut_w, c, t) and pl.cut_cov[c, p]:
@@ -289,8 +248,8 @@ def _is_cut(pl, p, t):
 
 
 @inline
-def _event(evi, evf, st, n, kind, robot, a, b, c, v):
-    e = st.ints[3]
+def _event(evi, evf, ints, n, kind, robot, a, b, c, v):
+    e = ints[3]
     evi[e, 0] = n
     evi[e, 1] = kind
     evi[e, 2] = robot
@@ -298,7 +257,19 @@ def _event(evi, evf, st, n, kind, robot, a, b, c, v):
     evi[e, 4] = b
     evi[e, 5] = c
     evf[e] = v
-    st.ints[3] = e + 1
+    ints[3] = e + 1
+
+
+@njit
+def _advance_cuts(n, t, net, pl, st, evi, evf):
+    """SimNetwork.advance: each directed link's cut state at t, an event when it changes."""
+    for a in range(net.nbr_idx.shape[0]):
+        p = net.cut_order[a]
+        cut, label = _is_cut(pl, p, t)
+        if cut != st.cut_now[p]:
+            st.cut_now[p] = cut
+            j = net.nbr_idx[p]
+            _event(evi, evf, st.ints, n, E_CUT if cut else E_UNCUT, j, p, label, 0, 0.0)
 
 
 @inline
@@ -338,271 +309,330 @@ def _liveliness(net, st, r, alive, t):
                 st.nb_lost[q] = t
 
 
-@inline
-def _receive(net, st, j, q, seq, s, tm, now):
-    """RobotNode.receive of one message from the neighbour at position q of robot j's list."""
-    reason = -1
-    if max(tm, seq * net.dt) > now + FUTURE_TOLERANCE_S:
-        reason = R_FUTURE
-    elif st.nb_has[q] and seq <= st.nb_seq[q]:
-        reason = R_REPLAY
-    else:
-        if st.nb_has[q]:
-            ref_s, ref_t = st.nb_s[q], st.nb_rx[q]
+@njit
+def _apply_changes(n, t, net, pl, st, pool, evi, evf):
+    """The node changes due at tick n (crash, restart fresh/resume, pause, unpause)."""
+    while st.ints[0] < pl.ch_tick.shape[0] and pl.ch_tick[st.ints[0]] == n:
+        c = st.ints[0]
+        r = pl.ch_robot[c]
+        kind = pl.ch_kind[c]
+        if kind == CH_CRASH:
+            st.status[r] = CRASHED
+            _event(evi, evf, st.ints, n, E_CRASH, r, 0, 0, 0, 0.0)
+            pool.n[r] = 0
+            _liveliness(net, st, r, False, t)
+        elif kind == CH_RESTART:
+            _event(evi, evf, st.ints, n, E_RESTART, r, pl.ch_resume[c], 0, 0, 0.0)
+            _restart(net, st, r, pl.ch_resume[c] == 1)
+            st.status[r] = UP
+            _liveliness(net, st, r, True, t)
+        elif kind == CH_PAUSE:
+            st.status[r] = PAUSED
+            _event(evi, evf, st.ints, n, E_PAUSE, r, 0, 0, 0, 0.0)
         else:
-            ref_s, ref_t = net.s0[net.nbr_idx[q]], 0.0
-        elapsed = now - ref_t
-        if not elapsed > 0.0:
-            elapsed = 0.0
-        if abs(s - ref_s) > net.s_rate_bound * elapsed + S_MARGIN_M:
-            reason = R_JUMP
-    if reason >= 0:
-        st.drops[j, reason] += 1
-        st.unrep[q, reason] += 1
-        return
-    st.nb_has[q] = True
-    st.nb_seq[q] = seq
-    st.nb_s[q] = s
-    st.nb_t[q] = tm
-    st.nb_rx[q] = now
-    st.rx[q] += 1
+            st.status[r] = UP
+            _event(evi, evf, st.ints, n, E_UNPAUSE, r, 0, 0, 0, 0.0)
+        st.ints[0] = c + 1
 
 
-@inline
-def _deliver(net, st, pool, evi, evf, j, n, now, work):
-    """SimNetwork.deliver: every message due for j, in order of (due, arrival), past the ring dropped."""
-    m = pool.n[j]
+@njit
+def _deliver_all(n, now, status, nbr_ptr, nbr_idx, name_rank, s0, ring_cap, dt, s_rate_bound,
+                 due, pk, pq, pseq, ps, pt, pn, drops, unrep, nb_has, nb_seq, nb_s, nb_t, nb_rx, rx,
+                 ints, evi, evf, idx, counts, skip, order, seqs, ss, ts, qs):
+    """SimNetwork.deliver to every running robot: every message due for j, in order of (due, arrival),
+    past the ring dropped; then RobotNode.receive of each (future, replay, jump checks)."""
     limit = now + DUE_TOL
-    idx = work.idx
-    nd = 0
-    for a in range(m):
-        if pool.due[j, a] <= limit:
-            idx[nd] = a
-            nd += 1
-    if nd == 0:
-        return
-    for a in range(1, nd):  # insertion sort by (due, k): a handful per tick
-        v = idx[a]
-        b = a - 1
-        while b >= 0 and (pool.due[j, idx[b]] > pool.due[j, v]
-                          or (pool.due[j, idx[b]] == pool.due[j, v] and pool.k[j, idx[b]] > pool.k[j, v])):
-            idx[b + 1] = idx[b]
-            b -= 1
-        idx[b + 1] = v
-    lo, hi = net.nbr_ptr[j], net.nbr_ptr[j + 1]
-    deg = hi - lo
-    counts = work.counts
-    skip = work.skip
-    for c in range(deg):
-        counts[c] = 0
-        skip[c] = 0
-    for a in range(nd):
-        counts[pool.q[j, idx[a]] - lo] += 1
-    order = work.order
-    no = 0
-    for c in range(deg):
-        if counts[c] > net.ring_cap:
-            skip[c] = counts[c] - net.ring_cap
-            order[no] = c
-            no += 1
-    for a in range(1, no):  # overflow events in order of the sender's name
-        v = order[a]
-        b = a - 1
-        while b >= 0 and net.name_rank[net.nbr_idx[lo + order[b]]] > net.name_rank[net.nbr_idx[lo + v]]:
-            order[b + 1] = order[b]
-            b -= 1
-        order[b + 1] = v
-    for a in range(no):
-        c = order[a]
-        _event(evi, evf, st, n, E_OVERFLOW, j, net.nbr_idx[lo + c], skip[c], 0, 0.0)
-    seqs, ss, ts, qs = work.seqs, work.ss, work.ts, work.qs
-    for a in range(nd):
-        b = idx[a]
-        seqs[a], ss[a], ts[a], qs[a] = pool.seq[j, b], pool.s[j, b], pool.t[j, b], pool.q[j, b]
-    w = 0  # compact what stays in flight
-    for a in range(m):
-        if pool.due[j, a] > limit:
-            pool.due[j, w], pool.k[j, w], pool.q[j, w] = pool.due[j, a], pool.k[j, a], pool.q[j, a]
-            pool.seq[j, w], pool.s[j, w], pool.t[j, w] = pool.seq[j, a], pool.s[j, a], pool.t[j, a]
-            w += 1
-    pool.n[j] = w
-    for a in range(nd):
-        c = qs[a] - lo
-        if skip[c] > 0:
-            skip[c] -= 1
+    for j in range(status.shape[0]):
+        if status[j] != UP:
             continue
-        _receive(net, st, j, qs[a], seqs[a], ss[a], ts[a], now)
-
-
-@inline
-def _send(net, pl, st, pool, evi, evf, i, n, t, seq, s, tm, work):
-    """SimNetwork.send of robot i's message on each directed link to a neighbour."""
-    for p in range(net.nbr_ptr[i], net.nbr_ptr[i + 1]):
-        j = net.nbr_idx[p]
-        if st.status[j] == CRASHED:
+        m = pn[j]
+        nd = 0
+        for a in range(m):
+            if due[j, a] <= limit:
+                idx[nd] = a
+                nd += 1
+        if nd == 0:
             continue
-        if net.watch_cuts and st.cut_now[p]:
-            continue
-        key = message_key(net.seed_k, net.link_k[p], seq)
-        reason = 0
-        for f in range(pl.loss_p.shape[0]):
-            if _active(pl.loss_w, f, t) and pl.loss_cov[f, p] and uniform(key, stream(LOSS, f, 0, 0)) < pl.loss_p[f]:
-                reason = 1
-                break
-        if reason == 0:
-            for g in range(pl.ge_p.shape[0]):
-                if not (_active(pl.ge_w, g, t) and pl.ge_cov[g, p]):
-                    continue
-                bad = st.ge_bad[g, p]
-                if seq >= st.ge_seq[g, p]:
-                    bad = ge_advance(net.seed_k, net.link_k[p], g, pl.ge_p[g], pl.ge_r[g], st.ge_seq[g, p], bad, seq)
-                    st.ge_seq[g, p] = seq
-                    st.ge_bad[g, p] = bad
-                else:  # never in this engine (a sender's seqs only grow), but exact anyway
-                    bad = ge_advance(net.seed_k, net.link_k[p], g, pl.ge_p[g], pl.ge_r[g], 0, False, seq)
-                if ge_lost(bad, pl.ge_h[g], pl.ge_k[g], uniform(key, stream(GE_LOSS, g, 0, 0))):
-                    reason = 2
-                    break
-        if reason:
-            _event(evi, evf, st, n, E_DROP, j, p, seq, reason, 0.0)
-            continue
-        copies = 1
-        for f in range(pl.dup_p.shape[0]):
-            if _active(pl.dup_w, f, t) and pl.dup_cov[f, p] and uniform(key, stream(DUPLICATE, f, 0, 0)) < pl.dup_p[f]:
-                copies = 2
-                break
-        if copies == 2:
-            _event(evi, evf, st, n, E_DUPLICATE, j, p, seq, 0, 0.0)
-        for c in range(copies):
-            nv = 0
-            for f in range(pl.del_d.shape[0]):
-                if _active(pl.del_w, f, t) and pl.del_cov[f, p]:
-                    work.delays[nv] = delay_draw(pl.del_d[f], pl.del_j[f], pl.del_dist[f],
-                                             uniform(key, stream(DELAY, f, c, 0)), uniform(key, stream(DELAY, f, c, 1)))
-                    nv += 1
-            d = correctly_rounded_sum(work.delays, nv, work.partials)
-            if not d > 0.0:
-                d = 0.0
-            h = 0.0
-            for f in range(pl.ro_p.shape[0]):
-                if _active(pl.ro_w, f, t) and pl.ro_cov[f, p] and uniform(key, stream(REORDER, f, c, 0)) < pl.ro_p[f]:
-                    h += pl.ro_hold[f]
-            d = d + h
-            if h > 0.0:
-                _event(evi, evf, st, n, E_REORDER, j, p, seq, 0, 0.0)
-            if d > 0.0:
-                _event(evi, evf, st, n, E_DELAY, j, p, seq, 0, d)
-            st.ints[1] += 1
-            a = pool.n[j]
-            pool.due[j, a] = t + d
-            pool.k[j, a] = st.ints[1]
-            pool.q[j, a] = net.rev[p]
-            pool.seq[j, a] = seq
-            pool.s[j, a] = s
-            pool.t[j, a] = tm
-            pool.n[j] = a + 1
-
-
-@inline
-def _row(net, st, evi, evf, i, n, t, work):
-    """RobotNode.neighbour_information: (degree, sum of gamma_j) over the neighbours in the row."""
-    m = 0
-    for q in range(net.nbr_ptr[i], net.nbr_ptr[i + 1]):
-        if not st.nb_has[q]:
-            continue
-        if net.detect:
-            why = -1
-            silent = 0.0
-            if not st.nb_alive[q]:
-                why = W_NOT_ALIVE
-            elif not math.isnan(st.nb_lost[q]) and st.nb_rx[q] <= st.nb_lost[q]:
-                why = W_LOST
-            else:
-                silent = t - st.nb_rx[q]
-                if silent > net.stale_s:
-                    why = W_SILENT
-            now_in = 1 if why < 0 else 0
-            if st.nb_inrow[q] >= 0 and st.nb_inrow[q] != now_in:
-                if now_in:
-                    _event(evi, evf, st, n, E_NB_READMITTED, i, net.nbr_idx[q], 0, 0, 0.0)
-                else:
-                    _event(evi, evf, st, n, E_NB_DROPPED, i, net.nbr_idx[q], why, 0, silent)
-            st.nb_inrow[q] = now_in
-            if not now_in:
+        for a in range(1, nd):  # insertion sort by (due, k): a handful per tick
+            v = idx[a]
+            b = a - 1
+            while b >= 0 and (due[j, idx[b]] > due[j, v] or (due[j, idx[b]] == due[j, v] and pk[j, idx[b]] > pk[j, v])):
+                idx[b + 1] = idx[b]
+                b -= 1
+            idx[b + 1] = v
+        lo, hi = nbr_ptr[j], nbr_ptr[j + 1]
+        deg = hi - lo
+        for c in range(deg):
+            counts[c] = 0
+            skip[c] = 0
+        for a in range(nd):
+            counts[pq[j, idx[a]] - lo] += 1
+        no = 0
+        for c in range(deg):
+            if counts[c] > ring_cap:
+                skip[c] = counts[c] - ring_cap
+                order[no] = c
+                no += 1
+        for a in range(1, no):  # overflow events in order of the sender's name
+            v = order[a]
+            b = a - 1
+            while b >= 0 and name_rank[nbr_idx[lo + order[b]]] > name_rank[nbr_idx[lo + v]]:
+                order[b + 1] = order[b]
+                b -= 1
+            order[b + 1] = v
+        for a in range(no):
+            c = order[a]
+            _event(evi, evf, ints, n, E_OVERFLOW, j, nbr_idx[lo + c], skip[c], 0, 0.0)
+        for a in range(nd):
+            b = idx[a]
+            seqs[a], ss[a], ts[a], qs[a] = pseq[j, b], ps[j, b], pt[j, b], pq[j, b]
+        w = 0  # compact what stays in flight
+        for a in range(m):
+            if due[j, a] > limit:
+                due[j, w], pk[j, w], pq[j, w] = due[j, a], pk[j, a], pq[j, a]
+                pseq[j, w], ps[j, w], pt[j, w] = pseq[j, a], ps[j, a], pt[j, a]
+                w += 1
+        pn[j] = w
+        for a in range(nd):
+            q = qs[a]
+            c = q - lo
+            if skip[c] > 0:
+                skip[c] -= 1
                 continue
-        jn = net.nbr_idx[q]
-        work.gam[m] = st.nb_s[q] / net.lam[jn] - net.phi[jn]
-        work.comp[m] = net.va_hat * (t - st.nb_t[q])
-        m += 1
-    total = correctly_rounded_sum(work.gam, m, work.partials)
-    if net.compensate:
-        total += correctly_rounded_sum(work.comp, m, work.partials)
-    return m, total
+            seq, s, tm = seqs[a], ss[a], ts[a]
+            reason = -1  # RobotNode.receive
+            if max(tm, seq * dt) > now + FUTURE_TOLERANCE_S:
+                reason = R_FUTURE
+            elif nb_has[q] and seq <= nb_seq[q]:
+                reason = R_REPLAY
+            else:
+                if nb_has[q]:
+                    ref_s, ref_t = nb_s[q], nb_rx[q]
+                else:
+                    ref_s, ref_t = s0[nbr_idx[q]], 0.0
+                elapsed = now - ref_t
+                if not elapsed > 0.0:
+                    elapsed = 0.0
+                if abs(s - ref_s) > s_rate_bound * elapsed + S_MARGIN_M:
+                    reason = R_JUMP
+            if reason >= 0:
+                drops[j, reason] += 1
+                unrep[q, reason] += 1
+                continue
+            nb_has[q] = True
+            nb_seq[q] = seq
+            nb_s[q] = s
+            nb_t[q] = tm
+            nb_rx[q] = now
+            rx[q] += 1
 
 
 @inline
-def _report_drops(net, st, evi, evf, i, n, t):
-    lo, hi = net.nbr_ptr[i], net.nbr_ptr[i + 1]
+def _report_drops(nbr_ptr, nbr_idx, unrep, reported_s, ints, evi, evf, i, n, t):
+    lo, hi = nbr_ptr[i], nbr_ptr[i + 1]
     anything = False
     for q in range(lo, hi):
         for c in range(3):
-            if st.unrep[q, c] > 0:
+            if unrep[q, c] > 0:
                 anything = True
-    if not anything or t - st.reported_s[i] < DROP_REPORT_S:
+    if not anything or t - reported_s[i] < DROP_REPORT_S:
         return
-    _event(evi, evf, st, n, E_DROPS, i, 0, 0, 0, 0.0)
+    _event(evi, evf, ints, n, E_DROPS, i, 0, 0, 0, 0.0)
     for q in range(lo, hi):
         for c in range(3):
-            if st.unrep[q, c] > 0:
-                _event(evi, evf, st, n, E_DROPS_PART, i, net.nbr_idx[q], c, st.unrep[q, c], 0.0)
-                st.unrep[q, c] = 0
-    st.reported_s[i] = t
+            if unrep[q, c] > 0:
+                _event(evi, evf, ints, n, E_DROPS_PART, i, nbr_idx[q], c, unrep[q, c], 0.0)
+                unrep[q, c] = 0
+    reported_s[i] = t
 
 
-@inline
-def _step(fl, net, pl, st, pool, evi, evf, i, n, rec, rk, work):
-    """RobotNode.step(n) of robot i (and the netsim's recording of it)."""
-    dt = net.dt
+@njit
+def _robots(n, rk, rec, kind, slot, cx, cy, radius, direction, start_angle, lx0, ly0, lheading,
+            qx0, qy0, qheading, qc0, qamplitude, qperiod, qtable, qrow,
+            tclosed, tlength, tturn, toffset, tcount, trow, tknots, tcoef, tpsi, tpx, tpy,
+            flam, fphi, fva_hat, fvb_hat, gains, vmin, vmax,
+            nbr_ptr, nbr_idx, rev, link_k, lam, phi, seed_k, dt, detect, compensate, stale_s, va_hat, watch_cuts,
+            loss_w, loss_p, loss_cov, ge_w, ge_p, ge_r, ge_h, ge_k, ge_cov, dup_w, dup_p, dup_cov,
+            del_w, del_d, del_j, del_dist, del_cov, ro_w, ro_p, ro_hold, ro_cov,
+            y, status, has_eval, ev_last, ticks, published, reported_s, unrep, nb_has, nb_s, nb_t, nb_rx,
+            nb_alive, nb_lost, nb_inrow, cut_now, ge_seq, ge_bad, ints,
+            due, pk, pq, pseq, ps, pt, pn, evi, evf, partials, delays, gam, comp, K):
+    """RobotNode.step(n) of every running robot, in order (and the netsim's recording of each, paused
+    robots' last evaluation included): drops report, Laplacian row, RK4 of the closed loop, then its s
+    message on each directed link to a neighbour.  Returns the count of vd outside [vmin, vmax]."""
     t = n * dt
-    _report_drops(net, st, evi, evf, i, n, t)
-    deg, nsum = _row(net, st, evi, evf, i, n, t, work)
-    degf = float(deg)
-    y = st.y
-    a0, a1, a2, a3, a4, a5 = y[0, i], y[1, i], y[2, i], y[3, i], y[4, i], y[5, i]
-    q1 = _rates(fl, i, a0, a1, a2, a3, a4, a5, degf, nsum)
     h = 0.5 * dt
-    q2 = _rates(fl, i, rk4_stage(a0, q1.dX, h), rk4_stage(a1, q1.dY, h), rk4_stage(a2, q1.dpsi, h),
-                rk4_stage(a3, q1.dv, h), rk4_stage(a4, q1.dr, h), rk4_stage(a5, q1.ds, h), degf, nsum)
-    q3 = _rates(fl, i, rk4_stage(a0, q2.dX, h), rk4_stage(a1, q2.dY, h), rk4_stage(a2, q2.dpsi, h),
-                rk4_stage(a3, q2.dv, h), rk4_stage(a4, q2.dr, h), rk4_stage(a5, q2.ds, h), degf, nsum)
-    q4 = _rates(fl, i, rk4_stage(a0, q3.dX, dt), rk4_stage(a1, q3.dY, dt), rk4_stage(a2, q3.dpsi, dt),
-                rk4_stage(a3, q3.dv, dt), rk4_stage(a4, q3.dr, dt), rk4_stage(a5, q3.ds, dt), degf, nsum)
-    if rk >= 0:
-        _record(fl, rec, rk, i, a0, a1, a2, a3, a4, a5, q1.x1, q1.y1, q1.psi1, q1.vd, q1.F, q1.N, q1.V2)
-    y[0, i] = rk4_combine(a0, q1.dX, q2.dX, q3.dX, q4.dX, dt)
-    y[1, i] = rk4_combine(a1, q1.dY, q2.dY, q3.dY, q4.dY, dt)
-    y[2, i] = rk4_combine(a2, q1.dpsi, q2.dpsi, q3.dpsi, q4.dpsi, dt)
-    y[3, i] = rk4_combine(a3, q1.dv, q2.dv, q3.dv, q4.dv, dt)
-    y[4, i] = rk4_combine(a4, q1.dr, q2.dr, q3.dr, q4.dr, dt)
-    y[5, i] = rk4_combine(a5, q1.ds, q2.ds, q3.ds, q4.ds, dt)
-    st.ticks[i] += 1
-    ev = st.ev_last
-    ev[0, i], ev[1, i], ev[2, i], ev[3, i], ev[4, i], ev[5, i], ev[6, i] = (q1.x1, q1.y1, q1.psi1, q1.vd, q1.F,
-                                                                           q1.N, q1.V2)
-    st.has_eval[i] = True
-    st.published[i] += 1
-    _send(net, pl, st, pool, evi, evf, i, n, t, n + 1, y[5, i], (n + 1) * dt, work)
-    return 1 if outside_limits(q1.vd, fl.vmin, fl.vmax) else 0
+    bad = 0
+    for i in range(status.shape[0]):
+        if status[i] != UP:
+            if status[i] == PAUSED and rk >= 0 and has_eval[i]:
+                _record(rec, rk, i, flam, fphi, y[0, i], y[1, i], y[2, i], y[3, i], y[4, i], y[5, i],
+                        ev_last[0, i], ev_last[1, i], ev_last[2, i], ev_last[3, i], ev_last[4, i], ev_last[5, i],
+                        ev_last[6, i])
+            continue
+        _report_drops(nbr_ptr, nbr_idx, unrep, reported_s, ints, evi, evf, i, n, t)
+        # RobotNode.neighbour_information: (degree, sum of gamma_j) over the neighbours in the row
+        m = 0
+        for q in range(nbr_ptr[i], nbr_ptr[i + 1]):
+            if not nb_has[q]:
+                continue
+            if detect:
+                why = -1
+                silent = 0.0
+                if not nb_alive[q]:
+                    why = W_NOT_ALIVE
+                elif not math.isnan(nb_lost[q]) and nb_rx[q] <= nb_lost[q]:
+                    why = W_LOST
+                else:
+                    silent = t - nb_rx[q]
+                    if silent > stale_s:
+                        why = W_SILENT
+                now_in = 1 if why < 0 else 0
+                if nb_inrow[q] >= 0 and nb_inrow[q] != now_in:
+                    if now_in:
+                        _event(evi, evf, ints, n, E_NB_READMITTED, i, nbr_idx[q], 0, 0, 0.0)
+                    else:
+                        _event(evi, evf, ints, n, E_NB_DROPPED, i, nbr_idx[q], why, 0, silent)
+                nb_inrow[q] = now_in
+                if not now_in:
+                    continue
+            jn = nbr_idx[q]
+            gam[m] = nb_s[q] / lam[jn] - phi[jn]
+            comp[m] = va_hat * (t - nb_t[q])
+            m += 1
+        nsum = correctly_rounded_sum(gam, m, partials)
+        if compensate:
+            nsum += correctly_rounded_sum(comp, m, partials)
+        degf = float(m)
+        # RK4 of the closed loop: four evaluations, the first one recorded
+        coord = Coordination(flam[i], fphi[i], fva_hat, fvb_hat)
+        j = slot[i]
+        ki = kind[i]
+        a0, a1, a2, a3, a4, a5 = y[0, i], y[1, i], y[2, i], y[3, i], y[4, i], y[5, i]
+        z0, z1, z2, z3, z4, z5 = a0, a1, a2, a3, a4, a5
+        x1, y1, psi1, vd, F, Nn, V2 = 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
+        for stage in range(4):
+            if stage > 0:
+                hh = h if stage < 3 else dt
+                z0 = rk4_stage(a0, K[stage - 1, 0], hh)
+                z1 = rk4_stage(a1, K[stage - 1, 1], hh)
+                z2 = rk4_stage(a2, K[stage - 1, 2], hh)
+                z3 = rk4_stage(a3, K[stage - 1, 3], hh)
+                z4 = rk4_stage(a4, K[stage - 1, 4], hh)
+                z5 = rk4_stage(a5, K[stage - 1, 5], hh)
+            if ki == CIRCLE:
+                f = circle_frame(CircleParams(cx[j], cy[j], radius[j], direction[j], start_angle[j]), z5)
+            elif ki == LINE:
+                f = line_frame(LineParams(lx0[j], ly0[j], lheading[j]), z5)
+            elif ki == SINE:
+                f = sine_curvature_frame(SineCurvatureParams(qx0[j], qy0[j], qheading[j], qc0[j], qamplitude[j],
+                                                             qperiod[j], qtable, qrow[j]), z5)
+            else:
+                f = table_frame(TableParams(tclosed[j], tlength[j], tturn[j], toffset[j], tcount[j], trow[j], tknots,
+                                            tcoef, tpsi, tpx, tpy), z5)
+            ev = closed_loop(z0, z1, z2, z3, z4, z5, f, gains, coord, degf, nsum)
+            K[stage, 0] = ev.dX
+            K[stage, 1] = ev.dY
+            K[stage, 2] = ev.dpsi
+            K[stage, 3] = ev.dv
+            K[stage, 4] = ev.dr
+            K[stage, 5] = ev.ds
+            if stage == 0:
+                x1, y1, psi1, vd, F, Nn, V2 = ev.x1, ev.y1, ev.psi1, ev.vd, ev.F, ev.N, ev.V2
+        if rk >= 0:
+            _record(rec, rk, i, flam, fphi, a0, a1, a2, a3, a4, a5, x1, y1, psi1, vd, F, Nn, V2)
+        y[0, i] = rk4_combine(a0, K[0, 0], K[1, 0], K[2, 0], K[3, 0], dt)
+        y[1, i] = rk4_combine(a1, K[0, 1], K[1, 1], K[2, 1], K[3, 1], dt)
+        y[2, i] = rk4_combine(a2, K[0, 2], K[1, 2], K[2, 2], K[3, 2], dt)
+        y[3, i] = rk4_combine(a3, K[0, 3], K[1, 3], K[2, 3], K[3, 3], dt)
+        y[4, i] = rk4_combine(a4, K[0, 4], K[1, 4], K[2, 4], K[3, 4], dt)
+        y[5, i] = rk4_combine(a5, K[0, 5], K[1, 5], K[2, 5], K[3, 5], dt)
+        ticks[i] += 1
+        ev_last[0, i], ev_last[1, i], ev_last[2, i], ev_last[3, i] = x1, y1, psi1, vd
+        ev_last[4, i], ev_last[5, i], ev_last[6, i] = F, Nn, V2
+        has_eval[i] = True
+        published[i] += 1
+        if outside_limits(vd, vmin, vmax):
+            bad += 1
+        # SimNetwork.send of the message (seq n + 1, s, (n + 1) dt) on each directed link to a neighbour
+        seq = n + 1
+        s_new = y[5, i]
+        tm = (n + 1) * dt
+        for p in range(nbr_ptr[i], nbr_ptr[i + 1]):
+            jr = nbr_idx[p]
+            if status[jr] == CRASHED:
+                continue
+            if watch_cuts and cut_now[p]:
+                continue
+            key = message_key(seed_k, link_k[p], seq)
+            reason = 0
+            for f_ in range(loss_p.shape[0]):
+                if _active(loss_w, f_, t) and loss_cov[f_, p] and uniform(key, stream(LOSS, f_, 0, 0)) < loss_p[f_]:
+                    reason = 1
+                    break
+            if reason == 0:
+                for g in range(ge_p.shape[0]):
+                    if not (_active(ge_w, g, t) and ge_cov[g, p]):
+                        continue
+                    gb = ge_bad[g, p]
+                    if seq >= ge_seq[g, p]:
+                        gb = ge_advance(seed_k, link_k[p], g, ge_p[g], ge_r[g], ge_seq[g, p], gb, seq)
+                        ge_seq[g, p] = seq
+                        ge_bad[g, p] = gb
+                    else:  # never in this engine (a sender's seqs only grow), but exact anyway
+                        gb = ge_advance(seed_k, link_k[p], g, ge_p[g], ge_r[g], 0, False, seq)
+                    if ge_lost(gb, ge_h[g], ge_k[g], uniform(key, stream(GE_LOSS, g, 0, 0))):
+                        reason = 2
+                        break
+            if reason:
+                _event(evi, evf, ints, n, E_DROP, jr, p, seq, reason, 0.0)
+                continue
+            copies = 1
+            for f_ in range(dup_p.shape[0]):
+                if _active(dup_w, f_, t) and dup_cov[f_, p] and uniform(key, stream(DUPLICATE, f_, 0, 0)) < dup_p[f_]:
+                    copies = 2
+                    break
+            if copies == 2:
+                _event(evi, evf, ints, n, E_DUPLICATE, jr, p, seq, 0, 0.0)
+            for c in range(copies):
+                nv = 0
+                for f_ in range(del_d.shape[0]):
+                    if _active(del_w, f_, t) and del_cov[f_, p]:
+                        delays[nv] = delay_draw(del_d[f_], del_j[f_], del_dist[f_], uniform(key, stream(DELAY, f_, c, 0)),
+                                                uniform(key, stream(DELAY, f_, c, 1)))
+                        nv += 1
+                d = correctly_rounded_sum(delays, nv, partials)
+                if not d > 0.0:
+                    d = 0.0
+                hold = 0.0
+                for f_ in range(ro_p.shape[0]):
+                    if _active(ro_w, f_, t) and ro_cov[f_, p] and uniform(key, stream(REORDER, f_, c, 0)) < ro_p[f_]:
+                        hold += ro_hold[f_]
+                d = d + hold
+                if hold > 0.0:
+                    _event(evi, evf, ints, n, E_REORDER, jr, p, seq, 0, 0.0)
+                if d > 0.0:
+                    _event(evi, evf, ints, n, E_DELAY, jr, p, seq, 0, d)
+                ints[1] += 1
+                a = pn[jr]
+                due[jr, a] = t + d
+                pk[jr, a] = ints[1]
+                pq[jr, a] = rev[p]
+                pseq[jr, a] = seq
+                ps[jr, a] = s_new
+                pt[jr, a] = tm
+                pn[jr] = a + 1
+    return bad
 
 
 @inline
-def _record(fl, rec, rk, i, x, yy, psi, v_, r_, s, x1, y1, psi1, vd, F, N, V2):
+def _record(rec, rk, i, lam, phi, x, yy, psi, v_, r_, s, x1, y1, psi1, vd, F, N, V2):
     """One robot's row, in sim.results.timeseries.COLUMNS order (v_, r_: state rows v and r)."""
     rec[rk, 0, i] = x
     rec[rk, 1, i] = yy
     rec[rk, 2, i] = wrap_angle(psi)
     rec[rk, 3, i] = s
-    rec[rk, 4, i] = s / fl.lam[i] - fl.phi[i]
+    rec[rk, 4, i] = s / lam[i] - phi[i]
     rec[rk, 5, i] = x1
     rec[rk, 6, i] = y1
     rec[rk, 7, i] = psi1
@@ -616,61 +646,50 @@ def _record(fl, rec, rk, i, x, yy, psi, v_, r_, s, x1, y1, psi1, vd, F, N, V2):
 
 @njit
 def run_ticks(n0, n1, fl, net, pl, st, pool, evi, evf, rec, max_deg):
-    """Ticks n0 .. n1 - 1; returns the first tick not run (n1, or earlier when a buffer needs room)."""
+    """Ticks n0 .. n1 - 1; returns the first tick not run (n1, or earlier when a buffer needs room).
+
+    Each phase of a tick is one call over the whole fleet with its arrays as plain arguments (no
+    tuple reached inside a loop over robots, links or messages)."""
     N = st.y.shape[1]
     P = net.nbr_idx.shape[0]
     cap = pool.due.shape[1]
     room = max(pl.del_d.shape[0], max_deg) + 2
-    work = Work(np.empty(room), np.empty(room), np.empty(room), np.empty(room), np.empty(cap, dtype=np.int64),
-                np.empty(room, dtype=np.int64), np.empty(room, dtype=np.int64), np.empty(room, dtype=np.int64),
-                np.empty(cap, dtype=np.int64), np.empty(cap), np.empty(cap), np.empty(cap, dtype=np.int64))
+    partials, delays, gam, comp = np.empty(room), np.empty(room), np.empty(room), np.empty(room)
+    counts, skip, order = np.empty(room, dtype=np.int64), np.empty(room, dtype=np.int64), np.empty(room, dtype=np.int64)
+    idx, seqs, qs = np.empty(cap, dtype=np.int64), np.empty(cap, dtype=np.int64), np.empty(cap, dtype=np.int64)
+    ss, ts = np.empty(cap), np.empty(cap)
+    K = np.empty((4, 6))
     ev_cap = evi.shape[0]
     per_tick = 10 * P + 2 * N + pl.ch_tick.shape[0] + 8
+    ptr, pn, ints = net.nbr_ptr, pool.n, st.ints
+    c, li, sn, ta = fl.circles, fl.lines, fl.sines, fl.tables
     for n in range(n0, n1):
-        if st.ints[3] + per_tick > ev_cap:
+        if ints[3] + per_tick > ev_cap:
             return n
         for j in range(N):
-            if pool.n[j] + 2 * (net.nbr_ptr[j + 1] - net.nbr_ptr[j]) > cap:
+            if pn[j] + 2 * (ptr[j + 1] - ptr[j]) > cap:
                 return n
         t = n * net.dt
-        if net.watch_cuts:  # SimNetwork.advance
-            for a in range(P):
-                p = net.cut_order[a]
-                cut, label = _is_cut(pl, p, t)
-                if cut != st.cut_now[p]:
-                    st.cut_now[p] = cut
-                    j = net.nbr_idx[p]
-                    _event(evi, evf, st, n, E_CUT if cut else E_UNCUT, j, p, label, 0, 0.0)
-        while st.ints[0] < pl.ch_tick.shape[0] and pl.ch_tick[st.ints[0]] == n:
-            c = st.ints[0]
-            r = pl.ch_robot[c]
-            kind = pl.ch_kind[c]
-            if kind == CH_CRASH:
-                st.status[r] = CRASHED
-                _event(evi, evf, st, n, E_CRASH, r, 0, 0, 0, 0.0)
-                pool.n[r] = 0
-                _liveliness(net, st, r, False, t)
-            elif kind == CH_RESTART:
-                _event(evi, evf, st, n, E_RESTART, r, pl.ch_resume[c], 0, 0, 0.0)
-                _restart(net, st, r, pl.ch_resume[c] == 1)
-                st.status[r] = UP
-                _liveliness(net, st, r, True, t)
-            elif kind == CH_PAUSE:
-                st.status[r] = PAUSED
-                _event(evi, evf, st, n, E_PAUSE, r, 0, 0, 0, 0.0)
-            else:
-                st.status[r] = UP
-                _event(evi, evf, st, n, E_UNPAUSE, r, 0, 0, 0, 0.0)
-            st.ints[0] = c + 1
-        for j in range(N):
-            if st.status[j] == UP:
-                _deliver(net, st, pool, evi, evf, j, n, t, work)
+        if net.watch_cuts:
+            _advance_cuts(n, t, net, pl, st, evi, evf)
+        if ints[0] < pl.ch_tick.shape[0] and pl.ch_tick[ints[0]] == n:
+            _apply_changes(n, t, net, pl, st, pool, evi, evf)
+        _deliver_all(n, t, st.status, ptr, net.nbr_idx, net.name_rank, net.s0, net.ring_cap, net.dt,
+                     net.s_rate_bound, pool.due, pool.k, pool.q, pool.seq, pool.s, pool.t, pn, st.drops, st.unrep,
+                     st.nb_has, st.nb_seq, st.nb_s, st.nb_t, st.nb_rx, st.rx, ints, evi, evf, idx, counts, skip,
+                     order, seqs, ss, ts, qs)
         rk = n // net.record_every if n % net.record_every == 0 else -1
-        for i in range(N):
-            if st.status[i] == UP:
-                st.ints[2] += _step(fl, net, pl, st, pool, evi, evf, i, n, rec, rk, work)
-            elif st.status[i] == PAUSED and rk >= 0 and st.has_eval[i]:
-                ev = st.ev_last
-                _record(fl, rec, rk, i, st.y[0, i], st.y[1, i], st.y[2, i], st.y[3, i], st.y[4, i], st.y[5, i],
-                        ev[0, i], ev[1, i], ev[2, i], ev[3, i], ev[4, i], ev[5, i], ev[6, i])
+        ints[2] += _robots(n, rk, rec, fl.kind, fl.slot, c.cx, c.cy, c.radius, c.direction, c.start_angle,
+                           li.x0, li.y0, li.heading, sn.x0, sn.y0, sn.heading, sn.c0, sn.amplitude, sn.period,
+                           sn.table, sn.row, ta.closed, ta.length, ta.turn, ta.offset, ta.count, ta.row, ta.knots,
+                           ta.coef, ta.psi, ta.px, ta.py, fl.lam, fl.phi, fl.va_hat, fl.vb_hat, fl.gains, fl.vmin,
+                           fl.vmax, ptr, net.nbr_idx, net.rev, net.link_k, net.lam, net.phi, net.seed_k, net.dt,
+                           net.detect, net.compensate, net.stale_s, net.va_hat, net.watch_cuts,
+                           pl.loss_w, pl.loss_p, pl.loss_cov, pl.ge_w, pl.ge_p, pl.ge_r, pl.ge_h, pl.ge_k, pl.ge_cov,
+                           pl.dup_w, pl.dup_p, pl.dup_cov, pl.del_w, pl.del_d, pl.del_j, pl.del_dist, pl.del_cov,
+                           pl.ro_w, pl.ro_p, pl.ro_hold, pl.ro_cov,
+                           st.y, st.status, st.has_eval, st.ev_last, st.ticks, st.published, st.reported_s, st.unrep,
+                           st.nb_has, st.nb_s, st.nb_t, st.nb_rx, st.nb_alive, st.nb_lost, st.nb_inrow, st.cut_now,
+                           st.ge_seq, st.ge_bad, ints, pool.due, pool.k, pool.q, pool.seq, pool.s, pool.t, pn,
+                           evi, evf, partials, delays, gam, comp, K)
     return n1
