@@ -8,10 +8,12 @@ with 20 % Bernoulli loss and a delay of 50 ms with uniform jitter of +-10 ms, fo
 simulated seconds at dt = 0.01 s.  Both engines run it: the RobotNode netsim
 (sim/engine/netsim.py, one Python object per robot and per message) and the compiled one
 (sim/engine/netcompiled.py); sizes in --compiled-only run the compiled engine alone.  The
-figure is N * steps / wall time of the whole simulation (the events decoded to text
-included; the run directory not written), best of --repeat; a warm-up run of 0.05 s first
-keeps numba's compile (or cache load) out of it.  The compiled engine's time is split
-into the kernel and the decoding of its events ("where the time goes").  Prints one line
+figure is N * steps / wall time of the whole simulation (setting up its arrays and decoding
+the events to text included; the run directory not written), best of --repeat; a warm-up run
+of 0.05 s first keeps numba's compile (or cache load) out of it.  The compiled engine's time
+is split, in microseconds per robot-step, into the kernel (netkernel.run_ticks), the decoding
+of its events and the setup (the rest: arrays in and out); the process's CPU time is printed
+next to the wall time, as the machine is shared.  Prints one line
 per size and ends with one JSON line {"N": {"compiled": robot_steps_per_s, "nodes": ...}}.
 
 On a shared machine, run it alone (under the heavy-run lock, `flock`).
@@ -25,6 +27,7 @@ import math
 import os
 import sys
 import time
+from typing import NamedTuple
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
@@ -47,38 +50,61 @@ def ring_scenario(n: int, duration_s: float, dt: float = 0.01):
     })
 
 
-def run_compiled(sc) -> tuple[float, float, int]:
-    """(wall s, of which decoding the events s, events)."""
-    from sim.engine import netcompiled
+class Timing(NamedTuple):
+    wall_s: float  # the whole simulation: setup, kernel, decoding
+    cpu_s: float  # this process's CPU time over the same span (the machine is shared)
+    kernel_s: float  # in the compiled kernel (netkernel.run_ticks)
+    decode_s: float  # turning its event records into the events' text
+    events: int
 
-    sim = netcompiled.CompiledNetSim(sc, FAULTS)
-    decode = [0.0]
-    inner = sim._events
+    @property
+    def setup_s(self) -> float:
+        """Arrays in and out: the scenario's, the fault plan's, the buffers, the timeseries."""
+        return self.wall_s - self.kernel_s - self.decode_s
 
-    def timed(evi, evf):
+
+class _TimedKernel:
+    """sim.engine.netkernel with its run_ticks timed."""
+
+    def __init__(self, module) -> None:
+        self._module = module
+        self.elapsed_s = 0.0
+
+    def __getattr__(self, name: str):
+        return getattr(self._module, name)
+
+    def run_ticks(self, *args):
         t0 = time.perf_counter()
-        out = inner(evi, evf)
-        decode[0] += time.perf_counter() - t0
-        return out
+        try:
+            return self._module.run_ticks(*args)
+        finally:
+            self.elapsed_s += time.perf_counter() - t0
 
-    sim._events = timed
-    t0 = time.perf_counter()
+
+def run_compiled(sc) -> Timing:
+    from sim.engine import netcompiled, netkernel
+
+    t0, c0 = time.perf_counter(), time.process_time()
+    sim = netcompiled.CompiledNetSim(sc, FAULTS)
+    sim.K = kernel = _TimedKernel(netkernel)
     res = sim.run()
+    t1 = time.perf_counter()
     n_events = len(res.events)  # decoded here, inside the timed span
-    return time.perf_counter() - t0, decode[0], n_events
+    t2 = time.perf_counter()
+    return Timing(t2 - t0, time.process_time() - c0, kernel.elapsed_s, t2 - t1, n_events)
 
 
-def run_nodes(sc) -> tuple[float, float, int]:
+def run_nodes(sc) -> Timing:
     from sim.engine.netsim import simulate_network
 
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     res = simulate_network(sc, FAULTS)
-    return time.perf_counter() - t0, 0.0, len(res.events)
+    wall = time.perf_counter() - t0
+    return Timing(wall, time.process_time() - c0, 0.0, 0.0, len(res.events))
 
 
-def best(fn, sc, repeat: int) -> tuple[float, float, int]:
-    runs = [fn(sc) for _ in range(repeat)]
-    return min(runs)
+def best(fn, sc, repeat: int) -> Timing:
+    return min((fn(sc) for _ in range(repeat)), key=lambda r: r.wall_s)
 
 
 def main() -> None:
@@ -102,15 +128,17 @@ def main() -> None:
     for n, both in sizes:
         sc = ring_scenario(n, args.duration)
         steps = int(round(args.duration / sc.dt_s))
-        wall, decode, events = best(run_compiled, sc, args.repeat)
-        row = {"compiled": n * steps / wall}
-        line = (f"N = {n:5d}: compiled {row['compiled']:12.0f} robot-steps/s ({wall:.2f} s, of which "
-                f"{decode:.2f} s decoding {events} events)")
+        c = best(run_compiled, sc, args.repeat)
+        per = 1e6 / (n * steps)  # seconds -> microseconds per robot-step
+        row = {"compiled": n * steps / c.wall_s}
+        line = (f"N = {n:5d}: compiled {row['compiled']:12.0f} robot-steps/s ({c.wall_s:.3f} s, cpu {c.cpu_s:.3f} s; "
+                f"us per robot-step: kernel {c.kernel_s * per:.2f}, decoding {c.events} events {c.decode_s * per:.2f}, "
+                f"setup {c.setup_s * per:.2f})")
         if both:
-            wall_n, _, events_n = best(run_nodes, sc, args.repeat)
-            row["nodes"] = n * steps / wall_n
-            line += f"; nodes {row['nodes']:10.0f} ({wall_n:.2f} s); x{row['compiled'] / row['nodes']:.1f}"
-            assert events_n == events, (events_n, events)
+            r = best(run_nodes, sc, args.repeat)
+            row["nodes"] = n * steps / r.wall_s
+            line += f"; nodes {row['nodes']:10.0f} ({r.wall_s:.2f} s); x{row['compiled'] / row['nodes']:.1f}"
+            assert r.events == c.events, (r.events, c.events)
         print(line, flush=True)
         out[str(n)] = {k: round(v) for k, v in row.items()}
     print(json.dumps(out))

@@ -209,3 +209,33 @@ def test_every_path_kind_runs_the_same_in_both_engines(name):
     for c in ref.timeseries.data:
         a, b = ref.timeseries[c], got.timeseries[c]
         assert np.array_equal(np.isnan(a), np.isnan(b)) and np.nanmax(np.abs(a - b)) <= TOL, c
+
+
+def test_micro_round_is_the_six_decimals_of_python():
+    """The kernel's delay text: correctly rounded like f"{v:.6f}", ties of the exact binary value to even
+    (1/128 = 0.0078125 -> 0.007812, 3/128 -> 0.023438), over the range micro_round serves."""
+    rng = np.random.default_rng(7)
+    values = np.concatenate([rng.uniform(0.0, 1.0, 20000), 10.0 ** rng.uniform(-9.0, 9.9, 20000),
+                             np.arange(1, 4000) / 128.0, (np.arange(4000) + 0.5) / 1e6, [0.0, 5e-7, 1.5e-6, 2.5e-6]])
+    text = [f"{k // 1000000}.{k % 1000000:06d}" for k in (netkernel.micro_round(v) for v in values)]
+    assert text == [f"{v:.6f}" for v in values]
+    assert (netkernel.micro_round(1 / 128), netkernel.micro_round(3 / 128)) == (7812, 23438)
+
+
+def test_the_kernel_formatted_events_are_the_column_decoded_ones():
+    """CompiledNetSim._events (details written by the kernel) against its Python fallback, on a
+    64-robot ring with every message delayed, lost, duplicated or held back."""
+    from agent.faults import Delay, Duplicate, FaultSchedule, Links, Loss, Reorder, Window
+    from sim.engine.netcompiled import CompiledNetSim
+
+    sc = load_scenario(REPO / "scenarios" / "faults" / "ring64.toml")
+    plan = FaultSchedule(delays=(Delay(Window(), Links.all(), 0.05, 0.01, "uniform"),),
+                         losses=(Loss(Window(), Links.all(), 0.2),),
+                         duplicates_=(Duplicate(Window(), Links.all(), 0.1),),
+                         reorders=(Reorder(Window(), Links.all(), 0.1, 0.03),))
+    sim = CompiledNetSim(sc, plan)
+    res = sim.run(2.0)
+    fast, slow = sim._events(*res.records), sim._events_by_columns(*res.records)
+    kinds = {e[1] for e in fast}
+    assert {"delay", "drop", "duplicate", "reorder", "messages_dropped"} <= kinds
+    assert fast == slow and len(fast) > 10000

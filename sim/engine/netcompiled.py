@@ -11,8 +11,9 @@ what each robot counted comes as `counts` (the reference keeps its RobotNode obj
 
 from __future__ import annotations
 
+import gc
 from dataclasses import dataclass
-from itertools import repeat
+from itertools import compress, repeat
 from typing import Any, Callable
 
 import numpy as np
@@ -29,6 +30,7 @@ REASONS = ("future", "jump", "replay")  # agent.messages.Drop values, netkernel'
 WHY = ("not alive", "nothing since it was lost")
 CHANGE_KINDS = {"crash": 0, "restart": 1, "pause": 2, "unpause": 3}
 CHUNK_TICKS = 1000  # ticks per kernel call (progress is reported between calls)
+EVENT_ROWS_MAX = 1 << 20  # the event buffer grows (doubling) up to this many records, then is set aside in chunks
 
 
 @dataclass
@@ -46,7 +48,8 @@ class CompiledResult:
     @property
     def events(self) -> list[Event]:
         """The events as the reference logs them, decoded when first asked for (a sweep never asks:
-        at 20 % loss and a delay on every link, decoding is a third of the run)."""
+        at 20 % loss and a delay on every link there are two per robot-step, and decoding them,
+        about 0.5 us each, costs nearly as much as the kernel's step)."""
         if self._events is None:
             self._events = self.decode(*self.records)
         return self._events
@@ -130,6 +133,13 @@ class CompiledNetSim:
         self._link_names = [link_name(l) for l in self.links]
         self._robot_names = np.array(self.robots, dtype=object)
         self._seq_prefix = np.array([f"{x} seq=" for x in self._link_names], dtype=object)
+        coded = [p.encode() for p in self._seq_prefix]
+        lines = not any(b"\n" in p for p in coded)  # else the details could not be split into lines
+        self._prefix = np.frombuffer(b"".join(coded) or b" ", dtype=np.uint8) if lines else None
+        self._prefix_ptr = np.concatenate([[0], np.cumsum([len(p) for p in coded])]).astype(np.int64)
+        self._prefix_max = max((len(p) for p in coded), default=0)
+        self._kind_names = np.full(K.E_DELAY + 1, "", dtype=object)
+        self._kind_names[[K.E_DELAY, K.E_DROP]] = ["delay", "drop"]
         for name, mine, theirs in (("FUTURE_TOLERANCE_S", K.FUTURE_TOLERANCE_S, FUTURE_TOLERANCE_S),
                                    ("S_MARGIN_M", K.S_MARGIN_M, S_MARGIN_M),
                                    ("DROP_REPORT_S", K.DROP_REPORT_S, DROP_REPORT_S)):
@@ -203,8 +213,8 @@ class CompiledNetSim:
         N, P = len(self.robots), len(self.links)
         pool = self._pool(max(16, 4 * self.max_deg + 4))
         ev_cap = 10 * P + 2 * N + len(self.changes) + 64
-        evi = np.zeros((max(ev_cap * 4, 4096), 6), dtype=np.int64)
-        evf = np.zeros(evi.shape[0])
+        evi = np.empty((max(ev_cap * 4, 4096), 6), dtype=np.int64)  # rows past st.ints[3] are never read
+        evf = np.empty(evi.shape[0])
         rec = np.full((n_rec, len(COLUMNS), N), np.nan)
         chunks: list[tuple[np.ndarray, np.ndarray]] = []
         n = 0
@@ -213,8 +223,13 @@ class CompiledNetSim:
             reached = K.run_ticks(n, stop, self.fleet, self.net, plan, st, pool, evi, evf, rec, self.max_deg)
             if reached < stop:  # a buffer wants room before the next tick
                 if st.ints[3] > evi.shape[0] // 2:
-                    chunks.append((evi[:st.ints[3]].copy(), evf[:st.ints[3]].copy()))
-                    st.ints[3] = 0
+                    used = st.ints[3]
+                    if evi.shape[0] < EVENT_ROWS_MAX:  # room for twice as many: fewer kernel calls
+                        evi = np.concatenate([evi[:used], np.empty((evi.shape[0] * 2 - used, 6), dtype=np.int64)])
+                        evf = np.concatenate([evf[:used], np.empty(evf.shape[0] * 2 - used)])
+                    else:
+                        chunks.append((evi[:used].copy(), evf[:used].copy()))
+                        st.ints[3] = 0
                 need = pool.n + 2 * np.diff(self.net.nbr_ptr)
                 if need.max(initial=0) > pool.due.shape[1]:
                     pool = self._pool(2 * pool.due.shape[1], pool)
@@ -240,8 +255,37 @@ class CompiledNetSim:
     def _events(self, evi: np.ndarray, evf: np.ndarray) -> list[Event]:
         """The kernel's records as the reference's (t, kind, robot, detail), in record order.
 
-        The two kinds of nearly every record (a delay per delayed copy, a drop per lost message)
-        are formatted a column at a time (`_delays`, `_drops`); the rest, record by record."""
+        The details of the two kinds of nearly every record (a delay per delayed copy, a drop per
+        lost message) are written by the kernel's `format_details` as one text; the rest are
+        decoded record by record."""
+        K = self.K
+        kind = evi[:, 1]
+        delays = evf[kind == K.E_DELAY]
+        if self._prefix is None or (delays.size and not delays.max() < 9e9):  # beyond micro_round's range
+            return self._events_by_columns(evi, evf)
+        out = np.empty(evi.shape[0] * (self._prefix_max + 48) + 1, dtype=np.uint8)
+        written = K.format_details(evi, evf, self._prefix, self._prefix_ptr, out)
+        details = out[:written].tobytes().decode().split("\n")  # one more, after the last newline: zip drops it
+        collecting = gc.isenabled()
+        gc.disable()  # a tuple per event: the cyclic collector would walk them all again and again
+        try:
+            events = list(zip((evi[:, 0] * self.dt).tolist(), self._kind_names[kind].tolist(),
+                              self._robot_names[evi[:, 2]].tolist(), details))
+        finally:
+            if collecting:
+                gc.enable()
+        rows = np.flatnonzero((kind != K.E_DELAY) & (kind != K.E_DROP))
+        if rows.size:
+            where, others = self._others(evi, evf, rows)
+            for r, e in zip(where.tolist(), others):
+                events[r] = e
+            part = kind == K.E_DROPS_PART
+            if part.any():  # gathered into the messages_dropped event before them
+                events = list(compress(events, (~part).tolist()))
+        return events
+
+    def _events_by_columns(self, evi: np.ndarray, evf: np.ndarray) -> list[Event]:
+        """`_events`, the delay and drop details formatted in Python a column at a time."""
         K = self.K
         kind = evi[:, 1]
         parts = [self._columns(evi, evf, np.flatnonzero(kind == K.E_DELAY), "delay"),

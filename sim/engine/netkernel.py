@@ -14,9 +14,16 @@ numbers):
      re-admission), RK4 of the closed loop, then its s message on each directed link to a
      neighbour: cut, lost, duplicated, delayed, held back.
 
-Events go to integer records (decoded into text by sim/engine/netcompiled.py).  The kernel
-stops early, at a tick boundary, when an in-flight pool or the event buffer might overflow
-during the next tick; the caller grows them and calls again.
+Events go to integer records (decoded into text by sim/engine/netcompiled.py, the details of
+delays and drops written here by `format_details`).  The kernel stops early, at a tick boundary,
+when an in-flight pool or the event buffer might overflow during the next tick; the caller grows
+them and calls again.
+
+Speed: `run_ticks` calls one function per phase (3 and 4 over the whole fleet) with the arrays
+as plain arguments.  An array reached through a tuple, or handed to a helper (even one numba
+inlines), costs an atomic reference count increment and decrement where it is used; inside the
+loops over robots and messages those were most of the time (8 us per robot-step, against about
+1.3 us now, near the ideal kernel's RK4 alone).
 """
 
 from __future__ import annotations
@@ -459,7 +466,12 @@ def _robots(n, rk, rec, kind, slot, cx, cy, radius, direction, start_angle, lx0,
             due, pk, pq, pseq, ps, pt, pn, evi, evf, partials, delays, gam, comp, K):
     """RobotNode.step(n) of every running robot, in order (and the netsim's recording of each, paused
     robots' last evaluation included): drops report, Laplacian row, RK4 of the closed loop, then its s
-    message on each directed link to a neighbour.  Returns the count of vd outside [vmin, vmax]."""
+    message on each directed link to a neighbour.  Returns the count of vd outside [vmin, vmax].
+
+    An array handed to an inlined helper still costs an atomic reference count (twice) at each
+    call: the helpers of the common path (the fault windows, the sums of one or two terms, the
+    delay and drop events) are therefore written out here, and the others are called only when
+    they have something to do."""
     t = n * dt
     h = 0.5 * dt
     bad = 0
@@ -470,7 +482,8 @@ def _robots(n, rk, rec, kind, slot, cx, cy, radius, direction, start_angle, lx0,
                         ev_last[0, i], ev_last[1, i], ev_last[2, i], ev_last[3, i], ev_last[4, i], ev_last[5, i],
                         ev_last[6, i])
             continue
-        _report_drops(nbr_ptr, nbr_idx, unrep, reported_s, ints, evi, evf, i, n, t)
+        if not t - reported_s[i] < DROP_REPORT_S:  # (the test of _report_drops, before it costs its arguments)
+            _report_drops(nbr_ptr, nbr_idx, unrep, reported_s, ints, evi, evf, i, n, t)
         # RobotNode.neighbour_information: (degree, sum of gamma_j) over the neighbours in the row
         m = 0
         for q in range(nbr_ptr[i], nbr_ptr[i + 1]):
@@ -500,9 +513,16 @@ def _robots(n, rk, rec, kind, slot, cx, cy, radius, direction, start_angle, lx0,
             gam[m] = nb_s[q] / lam[jn] - phi[jn]
             comp[m] = va_hat * (t - nb_t[q])
             m += 1
-        nsum = correctly_rounded_sum(gam, m, partials)
+        # correctly_rounded_sum, by hand for one or two terms (the IEEE sum is then correctly rounded)
+        if m <= 2:
+            nsum = 0.0 if m == 0 else gam[0] if m == 1 else gam[0] + gam[1]
+        else:
+            nsum = correctly_rounded_sum(gam, m, partials)
         if compensate:
-            nsum += correctly_rounded_sum(comp, m, partials)
+            if m <= 2:
+                nsum += 0.0 if m == 0 else comp[0] if m == 1 else comp[0] + comp[1]
+            else:
+                nsum += correctly_rounded_sum(comp, m, partials)
         degf = float(m)
         # RK4 of the closed loop: four evaluations, the first one recorded
         coord = Coordination(flam[i], fphi[i], fva_hat, fvb_hat)
@@ -567,12 +587,13 @@ def _robots(n, rk, rec, kind, slot, cx, cy, radius, direction, start_angle, lx0,
             key = message_key(seed_k, link_k[p], seq)
             reason = 0
             for f_ in range(loss_p.shape[0]):
-                if _active(loss_w, f_, t) and loss_cov[f_, p] and uniform(key, stream(LOSS, f_, 0, 0)) < loss_p[f_]:
+                if (loss_w[f_, 0] <= t < loss_w[f_, 1] and loss_cov[f_, p]
+                        and uniform(key, stream(LOSS, f_, 0, 0)) < loss_p[f_]):
                     reason = 1
                     break
             if reason == 0:
                 for g in range(ge_p.shape[0]):
-                    if not (_active(ge_w, g, t) and ge_cov[g, p]):
+                    if not (ge_w[g, 0] <= t < ge_w[g, 1] and ge_cov[g, p]):
                         continue
                     gb = ge_bad[g, p]
                     if seq >= ge_seq[g, p]:
@@ -584,12 +605,16 @@ def _robots(n, rk, rec, kind, slot, cx, cy, radius, direction, start_angle, lx0,
                     if ge_lost(gb, ge_h[g], ge_k[g], uniform(key, stream(GE_LOSS, g, 0, 0))):
                         reason = 2
                         break
-            if reason:
-                _event(evi, evf, ints, n, E_DROP, jr, p, seq, reason, 0.0)
+            if reason:  # _event(evi, evf, ints, n, E_DROP, jr, p, seq, reason, 0.0), by hand (see the docstring)
+                e = ints[3]
+                evi[e, 0], evi[e, 1], evi[e, 2], evi[e, 3], evi[e, 4], evi[e, 5] = n, E_DROP, jr, p, seq, reason
+                evf[e] = 0.0
+                ints[3] = e + 1
                 continue
             copies = 1
             for f_ in range(dup_p.shape[0]):
-                if _active(dup_w, f_, t) and dup_cov[f_, p] and uniform(key, stream(DUPLICATE, f_, 0, 0)) < dup_p[f_]:
+                if (dup_w[f_, 0] <= t < dup_w[f_, 1] and dup_cov[f_, p]
+                        and uniform(key, stream(DUPLICATE, f_, 0, 0)) < dup_p[f_]):
                     copies = 2
                     break
             if copies == 2:
@@ -597,22 +622,29 @@ def _robots(n, rk, rec, kind, slot, cx, cy, radius, direction, start_angle, lx0,
             for c in range(copies):
                 nv = 0
                 for f_ in range(del_d.shape[0]):
-                    if _active(del_w, f_, t) and del_cov[f_, p]:
-                        delays[nv] = delay_draw(del_d[f_], del_j[f_], del_dist[f_], uniform(key, stream(DELAY, f_, c, 0)),
-                                                uniform(key, stream(DELAY, f_, c, 1)))
+                    if del_w[f_, 0] <= t < del_w[f_, 1] and del_cov[f_, p]:
+                        u0, u1 = uniform(key, stream(DELAY, f_, c, 0)), uniform(key, stream(DELAY, f_, c, 1))
+                        delays[nv] = delay_draw(del_d[f_], del_j[f_], del_dist[f_], u0, u1)
                         nv += 1
-                d = correctly_rounded_sum(delays, nv, partials)
+                if nv <= 2:
+                    d = 0.0 if nv == 0 else delays[0] if nv == 1 else delays[0] + delays[1]
+                else:
+                    d = correctly_rounded_sum(delays, nv, partials)
                 if not d > 0.0:
                     d = 0.0
                 hold = 0.0
                 for f_ in range(ro_p.shape[0]):
-                    if _active(ro_w, f_, t) and ro_cov[f_, p] and uniform(key, stream(REORDER, f_, c, 0)) < ro_p[f_]:
+                    if (ro_w[f_, 0] <= t < ro_w[f_, 1] and ro_cov[f_, p]
+                            and uniform(key, stream(REORDER, f_, c, 0)) < ro_p[f_]):
                         hold += ro_hold[f_]
                 d = d + hold
                 if hold > 0.0:
                     _event(evi, evf, ints, n, E_REORDER, jr, p, seq, 0, 0.0)
-                if d > 0.0:
-                    _event(evi, evf, ints, n, E_DELAY, jr, p, seq, 0, d)
+                if d > 0.0:  # _event(evi, evf, ints, n, E_DELAY, jr, p, seq, 0, d), by hand
+                    e = ints[3]
+                    evi[e, 0], evi[e, 1], evi[e, 2], evi[e, 3], evi[e, 4], evi[e, 5] = n, E_DELAY, jr, p, seq, 0
+                    evf[e] = d
+                    ints[3] = e + 1
                 ints[1] += 1
                 a = pn[jr]
                 due[jr, a] = t + d
@@ -693,3 +725,80 @@ def run_ticks(n0, n1, fl, net, pl, st, pool, evi, evf, rec, max_deg):
                            st.ge_seq, st.ge_bad, ints, pool.due, pool.k, pool.q, pool.seq, pool.s, pool.t, pn,
                            evi, evf, partials, delays, gam, comp, K)
     return n1
+
+
+# -- the events' text ------------------------------------------------------------------------------
+@inline
+def _put_int(out, w, x):
+    """The decimal digits of x >= 0 at out[w:], as str(x); returns the position after them."""
+    if x == 0:
+        out[w] = 48
+        return w + 1
+    m = 0
+    y = x
+    while y > 0:
+        y //= 10
+        m += 1
+    for k in range(m):
+        out[w + m - 1 - k] = 48 + x % 10
+        x //= 10
+    return w + m
+
+
+@njit
+def micro_round(v):
+    """v * 10^6 rounded to the nearest integer, ties to even, of v's exact binary value (0 <= v < 9e9):
+    the digits of f"{v:.6f}" (correctly rounded, as CPython's).  The product v 10^6 is split exactly
+    into p + err (Dekker's product: 10^6 has 14 significant bits, so no split of it is needed); the
+    fraction p - floor(p) is exact and, unless it is exactly one half, at least an ulp of p away from
+    one half, farther than |err| <= ulp(p) / 2."""
+    p = v * 1e6
+    c = 134217729.0 * v  # Veltkamp's split of v into 26 + 27 bits
+    vh = c - (c - v)
+    vl = v - vh
+    err = (vh * 1e6 - p) + vl * 1e6
+    k = math.floor(p)
+    r = p - k
+    ki = np.int64(k)
+    if r > 0.5 or (r == 0.5 and (err > 0.0 or (err == 0.0 and ki % 2 == 1))):
+        ki += 1
+    return ki
+
+
+@njit
+def format_details(evi, evf, prefix, prefix_ptr, out):
+    """The detail of every delay ("{link} seq={seq} {delay:.6f}") and drop ("{link} seq={seq} loss|burst")
+    record into out as UTF-8, one line per record (empty for the other kinds); prefix[prefix_ptr[p]:
+    prefix_ptr[p + 1]] is link p's "{link} seq=".  Returns the length written."""
+    w = 0
+    for e in range(evi.shape[0]):
+        kind = evi[e, 1]
+        if kind == E_DELAY or kind == E_DROP:
+            p = evi[e, 3]
+            for a in range(prefix_ptr[p], prefix_ptr[p + 1]):
+                out[w] = prefix[a]
+                w += 1
+            w = _put_int(out, w, evi[e, 4])
+            out[w] = 32
+            w += 1
+            if kind == E_DELAY:
+                k = micro_round(evf[e])
+                w = _put_int(out, w, k // 1000000)
+                out[w] = 46
+                w += 1
+                frac = k % 1000000
+                for d in range(6):
+                    out[w + 5 - d] = 48 + frac % 10
+                    frac //= 10
+                w += 6
+            elif evi[e, 5] == 1:
+                for ch in (108, 111, 115, 115):  # loss
+                    out[w] = ch
+                    w += 1
+            else:
+                for ch in (98, 117, 114, 115, 116):  # burst
+                    out[w] = ch
+                    w += 1
+        out[w] = 10
+        w += 1
+    return w
