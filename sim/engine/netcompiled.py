@@ -87,6 +87,13 @@ def _change_ticks(changes, steps: int, dt: float) -> np.ndarray:
     return out
 
 
+def _grown(a: np.ndarray, used: int, rows: int) -> np.ndarray:
+    """a's first `used` rows in a buffer of `rows` (the rest uninitialised: the kernel writes before it reads)."""
+    out = np.empty((rows,) + a.shape[1:], dtype=a.dtype)
+    out[:used] = a[:used]
+    return out
+
+
 class CompiledNetSim:
     def __init__(self, sc: Scenario, schedule: FaultSchedule, *, seed: int | None = None,
                  options: NodeOptions | None = None) -> None:
@@ -224,9 +231,11 @@ class CompiledNetSim:
             if reached < stop:  # a buffer wants room before the next tick
                 if st.ints[3] > evi.shape[0] // 2:
                     used = st.ints[3]
-                    if evi.shape[0] < EVENT_ROWS_MAX:  # room for twice as many: fewer kernel calls
-                        evi = np.concatenate([evi[:used], np.empty((evi.shape[0] * 2 - used, 6), dtype=np.int64)])
-                        evf = np.concatenate([evf[:used], np.empty(evf.shape[0] * 2 - used)])
+                    if evi.shape[0] < EVENT_ROWS_MAX:  # room for the whole run at the rate so far (or twice as
+                        # many), up to EVENT_ROWS_MAX: few kernel calls, few copies
+                        rows = min(EVENT_ROWS_MAX, max(2 * evi.shape[0], (used * (steps + 1)) // max(reached, 1)
+                                                       + ev_cap))
+                        evi, evf = _grown(evi, used, rows), _grown(evf, used, rows)
                     else:
                         chunks.append((evi[:used].copy(), evf[:used].copy()))
                         st.ints[3] = 0
@@ -236,8 +245,9 @@ class CompiledNetSim:
             n = reached
             if progress is not None:
                 progress(min(n, steps) * self.dt)
-        chunks.append((evi[:st.ints[3]].copy(), evf[:st.ints[3]].copy()))
-        records = (np.concatenate([c[0] for c in chunks]), np.concatenate([c[1] for c in chunks]))
+        chunks.append((evi[:st.ints[3]], evf[:st.ints[3]]))
+        records = chunks[0] if len(chunks) == 1 else (np.concatenate([c[0] for c in chunks]),
+                                                      np.concatenate([c[1] for c in chunks]))
         ts = Timeseries(np.array([(k * every) * self.dt for k in range(n_rec)]), tuple(self.robots),
                         {c: np.ascontiguousarray(rec[:, ci, :]) for ci, c in enumerate(COLUMNS)})
         status_names = ("up", "crashed", "paused")
@@ -269,8 +279,10 @@ class CompiledNetSim:
         collecting = gc.isenabled()
         gc.disable()  # a tuple per event: the cyclic collector would walk them all again and again
         try:
-            events = list(zip((evi[:, 0] * self.dt).tolist(), self._kind_names[kind].tolist(),
-                              self._robot_names[evi[:, 2]].tolist(), details))
+            ticks = evi[:, 0]  # one float n dt per tick, shared by its events
+            times = np.array([k * self.dt for k in range(int(ticks.max(initial=0)) + 1)], dtype=object)[ticks]
+            events = list(zip(times.tolist(), self._kind_names[kind].tolist(), self._robot_names[evi[:, 2]].tolist(),
+                              details))
         finally:
             if collecting:
                 gc.enable()
