@@ -11,7 +11,9 @@ what each robot counted comes as `counts` (the reference keeps its RobotNode obj
 
 from __future__ import annotations
 
+import gc
 from dataclasses import dataclass
+from itertools import compress, repeat
 from typing import Any, Callable
 
 import numpy as np
@@ -28,6 +30,7 @@ REASONS = ("future", "jump", "replay")  # agent.messages.Drop values, netkernel'
 WHY = ("not alive", "nothing since it was lost")
 CHANGE_KINDS = {"crash": 0, "restart": 1, "pause": 2, "unpause": 3}
 CHUNK_TICKS = 1000  # ticks per kernel call (progress is reported between calls)
+EVENT_ROWS_MAX = 1 << 20  # the event buffer grows (doubling) up to this many records, then is set aside in chunks
 
 
 @dataclass
@@ -45,7 +48,8 @@ class CompiledResult:
     @property
     def events(self) -> list[Event]:
         """The events as the reference logs them, decoded when first asked for (a sweep never asks:
-        at 20 % loss and a delay on every link, decoding is a third of the run)."""
+        at 20 % loss and a delay on every link there are two per robot-step, and decoding them,
+        about 0.5 us each, costs nearly as much as the kernel's step)."""
         if self._events is None:
             self._events = self.decode(*self.records)
         return self._events
@@ -80,6 +84,13 @@ def _change_ticks(changes, steps: int, dt: float) -> np.ndarray:
             n += 1
         if n <= steps:
             out[c] = n
+    return out
+
+
+def _grown(a: np.ndarray, used: int, rows: int) -> np.ndarray:
+    """a's first `used` rows in a buffer of `rows` (the rest uninitialised: the kernel writes before it reads)."""
+    out = np.empty((rows,) + a.shape[1:], dtype=a.dtype)
+    out[:used] = a[:used]
     return out
 
 
@@ -126,6 +137,16 @@ class CompiledNetSim:
         self.fleet = fleet_arrays(sc.path_set(), topo.adjacency, topo.degree, sc.coordination(), sc.gains,
                                   sc.speed.vmin_mps, sc.speed.vmax_mps)
         self.max_deg = int(np.diff(ptr).max()) if len(self.robots) else 0
+        self._link_names = [link_name(l) for l in self.links]
+        self._robot_names = np.array(self.robots, dtype=object)
+        self._seq_prefix = np.array([f"{x} seq=" for x in self._link_names], dtype=object)
+        coded = [p.encode() for p in self._seq_prefix]
+        lines = not any(b"\n" in p for p in coded)  # else the details could not be split into lines
+        self._prefix = np.frombuffer(b"".join(coded) or b" ", dtype=np.uint8) if lines else None
+        self._prefix_ptr = np.concatenate([[0], np.cumsum([len(p) for p in coded])]).astype(np.int64)
+        self._prefix_max = max((len(p) for p in coded), default=0)
+        self._kind_names = np.full(K.E_DELAY + 1, "", dtype=object)
+        self._kind_names[[K.E_DELAY, K.E_DROP]] = ["delay", "drop"]
         for name, mine, theirs in (("FUTURE_TOLERANCE_S", K.FUTURE_TOLERANCE_S, FUTURE_TOLERANCE_S),
                                    ("S_MARGIN_M", K.S_MARGIN_M, S_MARGIN_M),
                                    ("DROP_REPORT_S", K.DROP_REPORT_S, DROP_REPORT_S)):
@@ -199,8 +220,8 @@ class CompiledNetSim:
         N, P = len(self.robots), len(self.links)
         pool = self._pool(max(16, 4 * self.max_deg + 4))
         ev_cap = 10 * P + 2 * N + len(self.changes) + 64
-        evi = np.zeros((max(ev_cap * 4, 4096), 6), dtype=np.int64)
-        evf = np.zeros(evi.shape[0])
+        evi = np.empty((max(ev_cap * 4, 4096), 6), dtype=np.int64)  # rows past st.ints[3] are never read
+        evf = np.empty(evi.shape[0])
         rec = np.full((n_rec, len(COLUMNS), N), np.nan)
         chunks: list[tuple[np.ndarray, np.ndarray]] = []
         n = 0
@@ -209,16 +230,24 @@ class CompiledNetSim:
             reached = K.run_ticks(n, stop, self.fleet, self.net, plan, st, pool, evi, evf, rec, self.max_deg)
             if reached < stop:  # a buffer wants room before the next tick
                 if st.ints[3] > evi.shape[0] // 2:
-                    chunks.append((evi[:st.ints[3]].copy(), evf[:st.ints[3]].copy()))
-                    st.ints[3] = 0
+                    used = st.ints[3]
+                    if evi.shape[0] < EVENT_ROWS_MAX:  # room for the whole run at the rate so far (or twice as
+                        # many), up to EVENT_ROWS_MAX: few kernel calls, few copies
+                        rows = min(EVENT_ROWS_MAX, max(2 * evi.shape[0], (used * (steps + 1)) // max(reached, 1)
+                                                       + ev_cap))
+                        evi, evf = _grown(evi, used, rows), _grown(evf, used, rows)
+                    else:
+                        chunks.append((evi[:used].copy(), evf[:used].copy()))
+                        st.ints[3] = 0
                 need = pool.n + 2 * np.diff(self.net.nbr_ptr)
                 if need.max(initial=0) > pool.due.shape[1]:
                     pool = self._pool(2 * pool.due.shape[1], pool)
             n = reached
             if progress is not None:
                 progress(min(n, steps) * self.dt)
-        chunks.append((evi[:st.ints[3]].copy(), evf[:st.ints[3]].copy()))
-        records = (np.concatenate([c[0] for c in chunks]), np.concatenate([c[1] for c in chunks]))
+        chunks.append((evi[:st.ints[3]], evf[:st.ints[3]]))
+        records = chunks[0] if len(chunks) == 1 else (np.concatenate([c[0] for c in chunks]),
+                                                      np.concatenate([c[1] for c in chunks]))
         ts = Timeseries(np.array([(k * every) * self.dt for k in range(n_rec)]), tuple(self.robots),
                         {c: np.ascontiguousarray(rec[:, ci, :]) for ci, c in enumerate(COLUMNS)})
         status_names = ("up", "crashed", "paused")
@@ -234,13 +263,76 @@ class CompiledNetSim:
                               records, self._events)
 
     def _events(self, evi: np.ndarray, evf: np.ndarray) -> list[Event]:
-        """The kernel's records as the reference's (t, kind, robot, detail)."""
-        K, R, L, dt = self.K, self.robots, self.links, self.dt
-        names = [link_name(l) for l in L]
+        """The kernel's records as the reference's (t, kind, robot, detail), in record order.
+
+        The details of the two kinds of nearly every record (a delay per delayed copy, a drop per
+        lost message) are written by the kernel's `format_details` as one text; the rest are
+        decoded record by record."""
+        K = self.K
+        kind = evi[:, 1]
+        delays = evf[kind == K.E_DELAY]
+        if self._prefix is None or (delays.size and not delays.max() < 9e9):  # beyond micro_round's range
+            return self._events_by_columns(evi, evf)
+        out = np.empty(evi.shape[0] * (self._prefix_max + 48) + 1, dtype=np.uint8)
+        written = K.format_details(evi, evf, self._prefix, self._prefix_ptr, out)
+        details = out[:written].tobytes().decode().split("\n")  # one more, after the last newline: zip drops it
+        collecting = gc.isenabled()
+        gc.disable()  # a tuple per event: the cyclic collector would walk them all again and again
+        try:
+            ticks = evi[:, 0]  # one float n dt per tick, shared by its events
+            times = np.array([k * self.dt for k in range(int(ticks.max(initial=0)) + 1)], dtype=object)[ticks]
+            events = list(zip(times.tolist(), self._kind_names[kind].tolist(), self._robot_names[evi[:, 2]].tolist(),
+                              details))
+        finally:
+            if collecting:
+                gc.enable()
+        rows = np.flatnonzero((kind != K.E_DELAY) & (kind != K.E_DROP))
+        if rows.size:
+            where, others = self._others(evi, evf, rows)
+            for r, e in zip(where.tolist(), others):
+                events[r] = e
+            part = kind == K.E_DROPS_PART
+            if part.any():  # gathered into the messages_dropped event before them
+                events = list(compress(events, (~part).tolist()))
+        return events
+
+    def _events_by_columns(self, evi: np.ndarray, evf: np.ndarray) -> list[Event]:
+        """`_events`, the delay and drop details formatted in Python a column at a time."""
+        K = self.K
+        kind = evi[:, 1]
+        parts = [self._columns(evi, evf, np.flatnonzero(kind == K.E_DELAY), "delay"),
+                 self._columns(evi, evf, np.flatnonzero(kind == K.E_DROP), "drop"),
+                 self._others(evi, evf, np.flatnonzero((kind != K.E_DELAY) & (kind != K.E_DROP)))]
+        where = np.concatenate([p[0] for p in parts])
+        events = [e for p in parts for e in p[1]]
+        if not where.size:
+            return []
+        order = np.argsort(where, kind="stable").tolist()
+        return [events[k] for k in order]
+
+    def _columns(self, evi: np.ndarray, evf: np.ndarray, rows: np.ndarray, kind: str) -> tuple[np.ndarray, list]:
+        """Delay (`{link} seq={seq} {delay:.6f}`) or drop (`{link} seq={seq} loss|burst`) records."""
+        if not rows.size:
+            return rows, []
+        sel = evi[rows]
+        t = (sel[:, 0] * self.dt).tolist()
+        robots = self._robot_names[sel[:, 2]].tolist()
+        prefix = self._seq_prefix[sel[:, 3]].tolist()
+        seqs = sel[:, 4].tolist()
+        if kind == "delay":
+            details = [f"{a}{b} {v:.6f}" for a, b, v in zip(prefix, seqs, evf[rows].tolist())]
+        else:
+            why = np.where(sel[:, 5] == 1, " loss", " burst").tolist()
+            details = [f"{a}{b}{w}" for a, b, w in zip(prefix, seqs, why)]
+        return rows, list(zip(t, repeat(kind), robots, details))
+
+    def _others(self, evi: np.ndarray, evf: np.ndarray, rows: np.ndarray) -> tuple[np.ndarray, list]:
+        """Every other record, one by one (a messages_dropped record gathers the parts after it)."""
+        K, R, dt = self.K, self.robots, self.dt
+        names = self._link_names
         cut_labels = [c.label for c in self.schedule.cuts]
         out: list[Event] = []
-        rows = evi.tolist()
-        vals = evf.tolist()
+        where: list[int] = []
         parts: list[tuple[str, str, int]] = []
         head: Event | None = None
 
@@ -254,18 +346,15 @@ class CompiledNetSim:
                 head = None
                 parts.clear()
 
-        for (n, kind, robot, a, b, c), v in zip(rows, vals):
+        for row, (n, kind, robot, a, b, c), v in zip(rows.tolist(), evi[rows].tolist(), evf[rows].tolist()):
             if kind == K.E_DROPS_PART:
                 parts.append((R[a], REASONS[b], c))
                 continue
             close_drops()
+            where.append(row)
             t = n * dt
             r = R[robot]
-            if kind == K.E_DELAY:
-                out.append((t, "delay", r, f"{names[a]} seq={b} {v:.6f}"))
-            elif kind == K.E_DROP:
-                out.append((t, "drop", r, f"{names[a]} seq={b} {'loss' if c == 1 else 'burst'}"))
-            elif kind == K.E_DUPLICATE:
+            if kind == K.E_DUPLICATE:
                 out.append((t, "duplicate", r, f"{names[a]} seq={b}"))
             elif kind == K.E_REORDER:
                 out.append((t, "reorder", r, f"{names[a]} seq={b} held"))
@@ -290,8 +379,10 @@ class CompiledNetSim:
                 out.append((t, "pause", r, ""))
             elif kind == K.E_UNPAUSE:
                 out.append((t, "unpause", r, ""))
+            else:  # pragma: no cover - the kernel writes no other kind
+                raise AssertionError(f"unknown event record kind {kind}")
         close_drops()
-        return out
+        return np.array(where, dtype=np.int64), out
 
 
 def simulate_compiled(sc: Scenario, schedule: FaultSchedule | None = None, *, seed: int | None = None,
