@@ -6,6 +6,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from agent.comm import CommSettings
 from agent.faults import FaultSchedule
 from agent.pathfollowing import Gains
 from agent.paths import Path
@@ -48,6 +49,7 @@ class RobotConfig:
     record_every: int  # control steps per telemetry sample
     seed: int  # the root seed (link-fault fates)
     faults: FaultSchedule | None = None  # the scenario's fault plan; None: none
+    comm: CommSettings = CommSettings()  # when to send s (the scenario's [comm] table)
 
     @property
     def neighbour_ids(self) -> tuple[str, ...]:

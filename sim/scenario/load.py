@@ -14,6 +14,7 @@ from pathlib import Path as FsPath
 from typing import Any
 
 from agent.pathfollowing import Gains
+from sim.scenario.comm import check_comm_staleness, parse_comm
 from sim.scenario.faults import parse_faults
 from sim.scenario.hosts import parse_hosts
 from sim.scenario.model import Initial, RobotSpec, Scenario, SpeedProfile, check_run
@@ -99,13 +100,17 @@ def parse_scenario(data: Any, name: str, base_dir: FsPath, errors: Errors, *, de
     # the fault plan, read once here and checked against the robots it names
     faults_raw = top.raw("faults", {})
     plan = parse_faults(Table(faults_raw, "faults", errors), topology.robots) if topology is not None else None
+    ctab = top.table("comm", required=False)
+    comm = parse_comm(ctab)
+    if comm is not None and faults_raw:
+        check_comm_staleness(ctab, comm, plan)
     htab = top.table("hosts", required=False)
     hosts = parse_hosts(htab, topology.robots) if top.has("hosts") and topology is not None else None
     top.finish()
-    if errors.count > n0 or topology is None or speed is None:
+    if errors.count > n0 or topology is None or speed is None or comm is None:
         return None
     return Scenario(sc_name, fleet, seed, duration, dt, rate, allow_disc, topology, speed, gains, tuple(robots),
-                    source=name, faults=plan if faults_raw else None, hosts=hosts)
+                    source=name, faults=plan if faults_raw else None, hosts=hosts, comm=comm)
 
 
 def _topology(top: Table, base_dir: FsPath, allow_disc: bool) -> Topology | None:
@@ -251,7 +256,7 @@ def load_scenario_dict(data: dict[str, Any], name: str = "<scenario>") -> Scenar
 
 
 SCENARIO_KEYS = ("name", "fleet", "seed", "duration_s", "dt_s", "record_rate_hz", "allow_disconnected", "topology",
-                 "speed", "gains", "helmsman", "robot_defaults")
+                 "speed", "gains", "helmsman", "robot_defaults", "comm")
 
 
 def is_scenario_data(data: dict[str, Any]) -> bool:

@@ -14,11 +14,13 @@ from typing import Any, Sequence
 import numpy as np
 
 from agent.closedloop import Coordination
+from agent.comm import CommSettings
 from agent.config import NeighbourSpec, RobotConfig, SpeedProfile
 from agent.faults import FaultSchedule
 from agent.frenet import initial_heading, pose_from_frenet
 from agent.pathfollowing import Gains
 from agent.paths import Path, PathSet
+from sim.scenario.comm import comm_to_dict
 from sim.scenario.paths import path_to_dict
 from topology.fields import Errors, Table
 from topology.graph import Topology
@@ -64,6 +66,7 @@ class Scenario:
     source: str = field(default="", compare=False)
     faults: FaultSchedule | None = None  # the fault plan of the [faults] table (sim.scenario.faults); None: none
     hosts: dict[str, int] | None = field(default=None, compare=False)  # [hosts]: robot -> host (sim.scenario.hosts)
+    comm: CommSettings = CommSettings()  # [comm]: when the robots send s (sim.scenario.comm)
 
     @property
     def record_every(self) -> int:
@@ -104,7 +107,7 @@ class Scenario:
                            for j in self.topology.neighbours(robot_id))
         return RobotConfig(robot_id, self.fleet, spec.path, self.gains, spec.lam, spec.phi, self.speed,
                            tuple(float(x) for x in initial_states((spec,))[:, 0]), neighbours, self.dt_s,
-                           self.duration_s, self.record_every, self.seed, self.faults)
+                           self.duration_s, self.record_every, self.seed, self.faults, self.comm)
 
     def replace(self, **changes: Any) -> "Scenario":
         """A copy with some fields changed (a command-line override, say).  The run settings
@@ -140,6 +143,7 @@ class Scenario:
                       "k3": self.gains.k3, "k4": self.gains.k4},
             **({"helmsman": {"delta": "smooth", "eta_per_m": self.gains.eta}} if self.gains.eta > 0 else {}),
             "robots": {r.id: _robot_dict(r) for r in self.robots},
+            "comm": comm_to_dict(self.comm),
             **({"faults": self.faults.raw} if self.faults is not None and isinstance(self.faults.raw, dict) else {}),
             **({"hosts": {f"h{i}": [r for r, h in self.hosts.items() if h == i]
                           for i in sorted(set(self.hosts.values()))}} if self.hosts else {}),
