@@ -12,6 +12,11 @@ Failure handling (off by default, the paper's law): with
 than `stale_timeout_s`, or that liveliness reports gone, leaves this robot's
 Laplacian row (its degree and neighbour sum) until a fresh message arrives;
 each drop and re-admission is reported through `on_event`.
+
+Sending (`RobotConfig.comm`, agent.comm): periodic, every `publish_every` ticks; or event-triggered,
+when `agent.comm.should_send` says so at a tick (publish_every is then unused).  In event mode
+every receiver predicts its neighbours' s forward from their timestamps (delay compensation is on),
+which is the predictor the sender's trigger runs on its own last message.
 """
 
 from __future__ import annotations
@@ -25,6 +30,7 @@ import msgpack
 import numpy as np
 
 from agent.closedloop import S, Coordination, Evaluation, evaluate
+from agent.comm import should_send
 from agent.config import RobotConfig
 from agent.messages import Drop, SMessage, decode_s
 from agent.record import RECORD_COLUMNS, record_values
@@ -79,6 +85,7 @@ class Counters:
     drops: Counter = field(default_factory=Counter)
     rx: Counter = field(default_factory=Counter)
     age: Counter = field(default_factory=Counter)  # age in ticks of each neighbour's s at its use in (13)
+    send_intervals: Counter = field(default_factory=Counter)  # ticks between two consecutive s sent
 
 
 class RobotNode:
@@ -101,6 +108,12 @@ class RobotNode:
         self.on_event = on_event  # (t, kind, this robot, detail): neighbour dropped / re-admitted, drops
         self.unreported: Counter = Counter()  # (sender, reason) -> drops not yet reported as an event
         self.drops_reported_s = -math.inf
+        self.comm = config.comm
+        # event mode: receivers predict (the trigger assumes they do)
+        self.compensate = self.opts.compensate_delay or self.comm.event
+        self.sent_s = 0.0  # the last s sent, at tick sent_n (-1: none yet)
+        self.sent_n = -1
+        self.predict_rate_mps = config.lam * config.speed.va_hat  # ds/dt of the neighbours' predictor
 
     # -- receive path --------------------------------------------------------------------------
     def receive(self, sender: str, payload: bytes, now_s: float) -> Drop | None:
@@ -196,7 +209,7 @@ class RobotNode:
         for nb in held:
             self.count.age[round((t - nb.last.t) / self.cfg.dt_s)] += 1  # type: ignore[union-attr]
         total = math.fsum(nb.gamma() for nb in held)
-        if self.opts.compensate_delay:
+        if self.compensate:
             va = self.cfg.speed.va_hat
             # forward from old samples, back from samples a robot ahead of this one's clock sent
             total += math.fsum(va * (t - nb.last.t) for nb in held)  # type: ignore[union-attr]
@@ -227,10 +240,25 @@ class RobotNode:
             self.publish_telemetry(self.telemetry(t, n, ev))
         self.state = y_next
         self.last_eval = ev
-        if (n + 1) % self.opts.publish_every == 0:
-            self.publish_s(SMessage(self.id, n + 1, float(y_next[S]), (n + 1) * dt).encode())
-            self.count.published += 1
+        if self._send_due(n + 1, float(y_next[S])):
+            self._send(n + 1, float(y_next[S]))
         return ev
+
+    def _send_due(self, n: int, s: float) -> bool:
+        """Whether s(n dt) is to be sent (periodic: every publish_every ticks; event: agent.comm)."""
+        if not self.comm.event:
+            return n % self.opts.publish_every == 0
+        c, dt = self.comm, self.cfg.dt_s
+        t_sent = self.sent_n * dt if self.sent_n >= 0 else -math.inf
+        return bool(should_send(s, self.sent_s, self.predict_rate_mps, t_sent, n * dt, c.threshold_m,
+                                c.min_interval_s, c.max_interval_s))
+
+    def _send(self, n: int, s: float) -> None:
+        self.publish_s(SMessage(self.id, n, s, n * self.cfg.dt_s).encode())
+        self.count.published += 1
+        if self.sent_n >= 0:
+            self.count.send_intervals[n - self.sent_n] += 1
+        self.sent_n, self.sent_s = n, s
 
     def telemetry(self, t: float, n: int, ev: Evaluation) -> bytes:
         sample = {"id": self.id, "seq": n, "t": t}
@@ -240,5 +268,6 @@ class RobotNode:
             "vd_out_of_range": self.count.vd_out_of_range, "published": self.count.published,
             "rx": dict(self.count.rx), "drops": dict(self.count.drops),
             "age_ticks": {str(k): v for k, v in self.count.age.items()},
+            "send_intervals": {str(k): v for k, v in self.count.send_intervals.items()},
         })
         return msgpack.packb(sample)

@@ -61,8 +61,8 @@ def cmd_sim(args: argparse.Namespace) -> int:
         sc = sc.replace(seed=args.seed)
     duration = args.duration if args.duration is not None else sc.duration_s
     show, done = _progress_line("sim", duration)
-    if sc.faults is not None:
-        # a fault plan needs robot nodes exchanging messages: the networked simulator
+    if sc.faults is not None or sc.comm.event:
+        # a fault plan, or event-triggered sending, needs robot nodes exchanging messages: the networked simulator
         from sim.runs import run_netsim
 
         d, metrics = run_netsim(sc, args.out, duration_s=args.duration, progress=show)

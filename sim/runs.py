@@ -15,6 +15,7 @@ from sim.engine.netsim import simulate_network
 from sim.results import rundir
 from sim.results.metrics import scenario_metrics
 from sim.scenario import Scenario
+from topology.fields import InputError, Problem
 
 Progress = Callable[[float], None]
 
@@ -42,11 +43,17 @@ NETSIM_ENGINES = ("nodes", "compiled")
 
 def netsim_engine(sc: Scenario, engine: str | None = None) -> str:
     """The networked simulator to run: `engine` if given, else compiled wherever it can run the scenario
-    (sim.engine.netcompiled.supports), else the RobotNode reference."""
+    (sim.engine.netcompiled.supports), else the RobotNode reference.  Event-triggered sending
+    (comm.mode = "event") runs on the RobotNode engine only, for now: asking for compiled is an InputError."""
     if engine is not None:
         if engine not in NETSIM_ENGINES:
             raise ValueError(f"engine must be one of {', '.join(NETSIM_ENGINES)}, got {engine!r}")
+        if engine == "compiled" and sc.comm.event:
+            raise InputError([Problem(sc.source or "<scenario>", "comm.mode", 'the compiled netsim does not run '
+                                      '"event" yet (use --engine nodes)')])
         return engine
+    if sc.comm.event:
+        return "nodes"
     from sim.engine.netcompiled import supports
 
     return "compiled" if not supports(sc, sc.faults or FaultSchedule()) else "nodes"

@@ -119,7 +119,7 @@ def prepare(scenario: str, param_texts: Sequence[str], *, seed: int | None = Non
         base["seed"] = seed
     if duration_s is not None:
         base["duration_s"] = duration_s
-    netsim = sc.faults is not None or any(p.path[0] == "faults" for p in params)
+    netsim = sc.faults is not None or sc.comm.event or any(p.path[0] in ("faults", "comm") for p in params)
     points = grid_points(params)
     datas = []
     for pt in points:
