@@ -13,7 +13,7 @@ from agent.faults import FaultSchedule
 from sim.engine.ideal import simulate
 from sim.engine.netsim import simulate_network
 from sim.results import rundir
-from sim.results.metrics import scenario_metrics
+from sim.results.metrics import comm_metrics, scenario_metrics
 from sim.scenario import Scenario
 from topology.fields import InputError, Problem
 
@@ -77,6 +77,15 @@ def robot_counts(res) -> dict[str, dict[str, Any]]:
                 "drops": dict(sorted(n.count.drops.items()))} for r, n in res.nodes.items()}
 
 
+def send_counts(res) -> dict[str, dict[str, Any]]:
+    """Each robot's s messages sent and its histogram of inter-send intervals (ticks -> count), for
+    metrics.json's `comm`.  The compiled kernel does not count the intervals (it sends every step)."""
+    if hasattr(res, "counts"):
+        return {r: {"published": c["published"]} for r, c in res.counts.items()}
+    return {r: {"published": n.count.published, "send_intervals": dict(sorted(n.count.send_intervals.items()))}
+            for r, n in res.nodes.items()}
+
+
 def run_netsim(sc: Scenario, out: str | os.PathLike[str], *, seed: int | None = None,
                duration_s: float | None = None, progress: Progress | None = None,
                engine: str | None = None) -> tuple[Path, dict[str, Any]]:
@@ -98,6 +107,7 @@ def run_netsim(sc: Scenario, out: str | os.PathLike[str], *, seed: int | None = 
     metrics["final_status"] = res.status
     # what each robot counted, as a fleet run's metrics.json has it (from the robots' telemetry)
     metrics["robots"] = robot_counts(res)
+    metrics["comm"] = comm_metrics(sc, send_counts(res), metrics["t_final_s"])
     rundir.write_json(d / "metrics.json", metrics)
     rundir.write_json(d / "meta.json", rundir.meta(sc, kind="netsim", steps=res.steps, engine=engine, started_unix=t0,
                                                    wall_time_s=time.time() - t0))

@@ -12,7 +12,7 @@ import numpy as np
 from sim.engine.ideal import simulate
 from sim.fleet.judge import Watched, judge_run, live_at_end, robot_windows
 from sim.results import rundir
-from sim.results.metrics import scenario_metrics, spread
+from sim.results.metrics import comm_metrics, scenario_metrics, spread
 from sim.results.recording import Recording, read_recording
 from sim.results.timeseries import Timeseries
 from sim.scenario import Scenario
@@ -80,7 +80,8 @@ def fleet_metrics(sc: Scenario, rec: Recording, ts: Timeseries, live: tuple[str,
     for r in sc.robot_ids:
         last = rec.last_telemetry(r)
         per_robot[r] = {k: last.get(k) for k in ("ticks", "deadline_misses", "vd_out_of_range", "published",
-                                                  "rx", "drops", "degree", "age_ticks")}
+                                                  "rx", "drops", "degree", "age_ticks",
+                                                  "send_intervals")}
     vd_count = sum(int(p["vd_out_of_range"] or 0) for p in per_robot.values())
     if ts.t.size == 0:
         return {"kind": "fleet", "robots": per_robot, "error": "no telemetry was recorded",
@@ -96,5 +97,6 @@ def fleet_metrics(sc: Scenario, rec: Recording, ts: Timeseries, live: tuple[str,
     misses = sum(int(p["deadline_misses"] or 0) for p in per_robot.values())
     m.update(kind="fleet", robots=per_robot, s_messages_recorded=dict(rec.s_messages),
              deadline_miss_fraction=misses / ticks if ticks else None,
-             dropped_on_wire=dict(rec.dropped), telemetry_samples_missing=missing)
+             dropped_on_wire=dict(rec.dropped), telemetry_samples_missing=missing,
+             comm=comm_metrics(sc, per_robot, m["t_final_s"]))
     return m

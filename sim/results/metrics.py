@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import math
-from typing import Any, Sequence
+from typing import Any, Mapping, Sequence
 
 import numpy as np
 
@@ -126,3 +126,33 @@ def scenario_metrics(sc: Scenario, ts: Timeseries, vd_out_of_range: int | None =
             nominal = sc.nominal_speeds(s_last)  # an offset lane's speed follows its curvature
     return compute_metrics(ts, vmin=sc.speed.vmin_mps, vmax=sc.speed.vmax_mps, nominal_speed=nominal,
                            vd_out_of_range=vd_out_of_range, live=live)
+
+
+def send_statistics(intervals: Mapping[Any, int], dt_s: float) -> dict[str, float | None]:
+    """The mean and 99th percentile of a robot's inter-send intervals (seconds), from its histogram
+    ticks between two sends -> count (RobotNode's send_intervals; keys may be strings, as in telemetry)."""
+    hist = sorted((int(k), int(v)) for k, v in intervals.items() if int(v) > 0)
+    total = sum(v for _, v in hist)
+    if not total:
+        return {"send_interval_mean_s": None, "send_interval_p99_s": None}
+    mean = sum(k * v for k, v in hist) / total
+    need, acc, p99 = 0.99 * total, 0, hist[-1][0]
+    for k, v in hist:
+        acc += v
+        if acc >= need:
+            p99 = k
+            break
+    return {"send_interval_mean_s": mean * dt_s, "send_interval_p99_s": p99 * dt_s}
+
+
+def comm_metrics(sc: Scenario, robots: Mapping[str, Mapping[str, Any]], t_final_s: float) -> dict[str, Any]:
+    """What the robots sent (metrics.json's `comm`): the mode, s messages sent per robot and in all,
+    per robot per simulated second, and each robot's mean and p99 inter-send interval.  `robots`:
+    each robot's counters (`published`, and `send_intervals` as RobotNode counts them)."""
+    sent = {r: int(c.get("published") or 0) for r, c in robots.items()}
+    per_s = sum(sent.values()) / len(sent) / t_final_s if sent and t_final_s > 0 else None
+    return {"mode": sc.comm.mode, **({"threshold": sc.comm.threshold_m, "min_interval_s": sc.comm.min_interval_s,
+                                      "max_interval_s": sc.comm.max_interval_s} if sc.comm.event else {}),
+            "messages_sent": sent, "messages_sent_total": sum(sent.values()),
+            "messages_per_robot_per_s": per_s,
+            "send_intervals": {r: send_statistics(c.get("send_intervals") or {}, sc.dt_s) for r, c in robots.items()}}
