@@ -144,7 +144,8 @@ def test_a_2x2_sweep_writes_its_grid_deterministically(tmp_path):
     assert [(r["faults.delay[0].delay_s"], r["faults.loss[0].p"]) for r in rows] == [
         ("0.0", "0.0"), ("0.0", "0.5"), ("0.1", "0.0"), ("0.1", "0.5")]
     assert list(rows[0]) == ["faults.delay[0].delay_s", "faults.loss[0].p", "final_spread", "settling_time_1e-2_s",
-                             "settling_time_1e-3_s", "final_speed_error_max_mps", "vd_out_of_range_count"]
+                             "settling_time_1e-3_s", "final_speed_error_max_mps", "vd_out_of_range_count",
+                             "messages_per_robot_per_s"]
     for name in ("heatmap_settling_time_1e-2.png", "heatmap_final_spread.png"):
         assert (a.out / name).stat().st_size > 1000, name
     meta = json.loads((a.out / "sweep.json").read_text())

@@ -11,6 +11,25 @@ MAX_ANNOTATED = 15  # heatmap cells carry their value up to this many rows and c
 
 
 # -- figures -------------------------------------------------------------------------------------
+def tradeoff(plt: Any, name: str, x: Any, rate: Any, final_spread: Any, settling: Any, note: str) -> Any:
+    """Bandwidth against coordination: final spread and settling time to 1e-2 over the s messages
+    per robot per second, each point labelled with its param value."""
+    import numpy as np
+
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4))
+    for ax, y, label, log in ((axes[0], final_spread, "final spread max gamma - min gamma", True),
+                              (axes[1], settling, "settling time to 1e-2 (s)", False)):
+        (ax.semilogy if log else ax.plot)(rate, np.maximum(y, 1e-16) if log else y, "o-")
+        for xi, ri, yi in zip(x, rate, y):
+            if np.isfinite(yi):
+                ax.annotate(value_text(float(xi)), (ri, max(yi, 1e-16) if log else yi), fontsize=7,
+                            textcoords="offset points", xytext=(3, 3))
+        ax.set_xlabel("s messages per robot per second")
+        ax.set_ylabel(label)
+    fig.suptitle(f"bandwidth against coordination over {name} (labels: its value)" + note, fontsize=9)
+    return fig
+
+
 def write_figures(d: Path, params: Sequence[Param], rows: Sequence[dict[str, Any]]) -> list[Path]:
     """Two params: heatmaps of settling time to 1e-2 and of final spread (log colour); one: line plots.
     A param with a single value is a constant, not an axis."""
@@ -61,6 +80,9 @@ def write_figures(d: Path, params: Sequence[Param], rows: Sequence[dict[str, Any
         ax.set_ylabel("final spread max gamma - min gamma")
         ax.set_title("final coordination spread (dotted: 1e-2)" + note, fontsize=9)
         save(fig, "sweep_final_spread.png")
+        rate = arr("messages_per_robot_per_s")
+        if np.isfinite(rate).all() and np.ptp(rate) > 0:  # the param changes what is sent: the trade-off
+            save(tradeoff(plt, params[0].name, x, rate, y, arr("settling_time_1e-2_s"), note), "sweep_messages.png")
         return out
 
     p0, p1 = params

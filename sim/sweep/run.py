@@ -20,7 +20,7 @@ from sim.sweep.grid import Param, param_error, grid_points, parse_param, point_d
 from topology.fields import Errors, InputError, read_toml
 
 CSV_METRICS = ("final_spread", "settling_time_1e-2_s", "settling_time_1e-3_s", "final_speed_error_max_mps",
-               "vd_out_of_range_count")
+               "vd_out_of_range_count", "messages_per_robot_per_s")
 
 
 # -- one grid point (runs in a worker process) -------------------------------------------------
@@ -33,11 +33,14 @@ def run_point(data: dict[str, Any], name: str, netsim: bool) -> dict[str, Any]:
     sc = parse_scenario(data, name, Path(name).parent, errors)
     errors.raise_if_any()
     assert sc is not None
+    per_s = None  # s messages per robot per simulated second (the networked simulator only)
     if netsim:
-        from sim.runs import simulate_network_with
+        from sim.runs import send_counts, simulate_network_with
 
         res = simulate_network_with(sc)  # the default engine: compiled wherever it can run
         ts, out_of_range = res.timeseries, res.vd_out_of_range
+        sent = [c["published"] for c in send_counts(res).values()]
+        per_s = round(sum(sent) / len(sent) / sc.duration_s, 6) if sent else None
     else:
         from sim.engine.ideal import simulate
 
@@ -48,7 +51,7 @@ def run_point(data: dict[str, Any], name: str, netsim: bool) -> dict[str, Any]:
     return {"final_spread": m["final_spread"], "settling_time_1e-2_s": settle["0.01"],
             "settling_time_1e-3_s": settle["0.001"],
             "final_speed_error_max_mps": m["final_speed_error_max_mps"],
-            "vd_out_of_range_count": m["vd_out_of_range_count"]}
+            "vd_out_of_range_count": m["vd_out_of_range_count"], "messages_per_robot_per_s": per_s}
 
 
 def _run_indexed(args: tuple[int, dict[str, Any], str, bool]) -> tuple[int, dict[str, Any]]:
