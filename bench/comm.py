@@ -3,7 +3,8 @@
     python bench/comm.py [--out DIR] [--figure docs/figures/comm-compare.png] [--duration T]
 
 Runs `pathsync netsim` on each pair of scenarios/comm/ (periodic: scenarios/paper.toml,
-scenarios/comm/loss30.toml, scenarios/comm/delay.toml; event: the event*.toml beside them), prints a
+scenarios/comm/loss30.toml, scenarios/comm/delay.toml and delay-compensated.toml, which predicts as
+every receiver does in event mode; event: the event*.toml beside them), prints a
 markdown table (messages sent, their reduction, final spread and its ratio, settling time to 1e-2 and
 its change) and one JSON line, and draws the three comparisons as bars.  It asserts nothing; the
 claims are checked in tests/test_comm.py.
@@ -25,7 +26,8 @@ from sim.scenario import load_scenario  # noqa: E402
 
 PAIRS = (("fault-free", "scenarios/paper.toml", "scenarios/comm/event.toml"),
          ("30 % loss", "scenarios/comm/loss30.toml", "scenarios/comm/event-loss30.toml"),
-         ("50 ± 10 ms delay", "scenarios/comm/delay.toml", "scenarios/comm/event-delay.toml"))
+         ("50 ± 10 ms delay", "scenarios/comm/delay.toml", "scenarios/comm/event-delay.toml"),
+         ("50 ± 10 ms, compensated", "scenarios/comm/delay-compensated.toml", "scenarios/comm/event-delay.toml"))
 
 
 def measure(out: Path, duration_s: float | None) -> list[dict]:
@@ -33,7 +35,7 @@ def measure(out: Path, duration_s: float | None) -> list[dict]:
     for label, periodic, event in PAIRS:
         got = {}
         for mode, path in (("periodic", periodic), ("event", event)):
-            _, m = run_netsim(load_scenario(REPO / path), out / f"{Path(path).stem}", duration_s=duration_s)
+            _, m = run_netsim(load_scenario(REPO / path), out / Path(path).stem, duration_s=duration_s)
             got[mode] = {"scenario": path, "messages": m["comm"]["messages_sent_total"],
                          "messages_per_robot_per_s": m["comm"]["messages_per_robot_per_s"],
                          "final_spread": m["final_spread"], "settling_1e-2_s": m["settling_time_s"]["0.01"],
@@ -65,7 +67,7 @@ def figure(rows: list[dict], path: Path) -> None:
     import matplotlib.pyplot as plt
     import numpy as np
 
-    fig, axes = plt.subplots(1, 3, figsize=(13, 4))
+    fig, axes = plt.subplots(1, 3, figsize=(15, 4.2))
     x = np.arange(len(rows))
     for ax, key, title, log in ((axes[0], "messages", "s messages sent (4 robots)", True),
                                 (axes[1], "final_spread", "final spread max γ − min γ", True),
@@ -74,10 +76,11 @@ def figure(rows: list[dict], path: Path) -> None:
             vals = [r[f"{key}_{mode}"] for r in rows]
             bars = ax.bar(x + (k - 0.5) * 0.38, vals, 0.38, label=mode if key == "messages" else None, color=colour)
             ax.bar_label(bars, labels=[f"{v:.3g}" for v in vals], fontsize=7)
-        ax.set_xticks(x, [r["case"] for r in rows])
+        ax.set_xticks(x, [r["case"].replace(", ", ",\n").replace(" delay", "\ndelay") for r in rows], fontsize=8)
         ax.set_title(title)
         if log:
             ax.set_yscale("log")
+            ax.set_ylim(bottom=min(r[f"{key}_{m}"] for r in rows for m in ("periodic", "event")) / 5)
     axes[0].legend()
     fig.suptitle("paper scenario: event-triggered sending (threshold 0.05 m, 0.02–0.25 s) vs periodic 100 Hz")
     fig.tight_layout()
