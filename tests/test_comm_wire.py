@@ -1,0 +1,91 @@
+"""Event-triggered sending on the wire: a real `pathsync up` fleet of the paper in event mode, its s
+messages counted by an outside Zenoh subscriber, against the RobotNode netsim of the same scenario."""
+
+from __future__ import annotations
+
+import threading
+import time
+from collections import defaultdict
+from pathlib import Path
+
+import msgpack
+import numpy as np
+import zenoh
+
+from agent.zconfig import zenoh_config
+from fleetutil import pathsync, read_json
+from sim.results.metrics import spread
+from sim.results.recording import read_recording
+from sim.results.timeseries import Timeseries
+from sim.runs import run_netsim
+from sim.scenario import load_scenario
+from sim.fleet.supervisor import free_port
+
+REPO = Path(__file__).resolve().parents[1]
+EVENT = REPO / "scenarios" / "comm" / "event.toml"
+TIME_SCALE = "5"
+
+
+def open_session(ep: str, timeout_s: float = 30.0) -> zenoh.Session:
+    deadline = time.monotonic() + timeout_s
+    while True:
+        try:
+            return zenoh.open(zenoh_config("client", connect=[ep]))
+        except zenoh.ZError:
+            if time.monotonic() > deadline:
+                raise
+            time.sleep(0.05)
+
+
+def test_event_fleet_sends_on_the_wire_what_the_netsim_sends(procs, tmp_path):
+    sc = load_scenario(EVENT)
+    port = free_port()
+    ep = f"tcp/127.0.0.1:{port}"
+    out = tmp_path / "fleet"
+    p = procs.start(pathsync("up", str(EVENT), "--out", str(out), "--time-scale", TIME_SCALE, "--port", str(port)))
+    seqs: dict[str, set[int]] = defaultdict(set)
+    lock = threading.Lock()
+
+    def on_s(sample) -> None:
+        m = msgpack.unpackb(sample.payload.to_bytes(), raw=False)
+        with lock:
+            seqs[m["id"]].add(m["seq"])
+
+    with open_session(ep) as session:
+        session.declare_subscriber(f"pathsync/{sc.fleet}/*/s", on_s)
+        output, _ = p.communicate(timeout=240)
+    assert p.returncode == 0, output.decode(errors="replace")
+    _, net = run_netsim(sc, tmp_path / "netsim")
+    on_wire = {r: len(seqs[r]) for r in sc.robot_ids}
+    # the subscriber was there from the first message on: every robot's first send (seq 1) was seen
+    assert all(min(seqs[r]) == 1 for r in sc.robot_ids), {r: min(seqs[r]) for r in sc.robot_ids}
+    sent = net["comm"]["messages_sent"]
+    print(f"s messages on the wire {on_wire}, netsim {sent}")
+    total_wire, total_net = sum(on_wire.values()), sum(sent.values())
+    assert abs(total_wire - total_net) <= 0.05 * total_net, (on_wire, sent)
+    for r in sc.robot_ids:
+        assert abs(on_wire[r] - sent[r]) <= 0.05 * sent[r], (r, on_wire, sent)
+    assert total_net <= 0.1 * 4 * 6001  # and that is at least 90 % fewer than periodic 100 Hz
+    fleet = read_json(out / "metrics.json")
+    assert fleet["comm"]["mode"] == "event"
+    # what the robots counted is what went on the wire (their last telemetry is up to 0.1 s early)
+    for r in sc.robot_ids:
+        assert on_wire[r] - 10 <= fleet["comm"]["messages_sent"][r] <= on_wire[r], (r, fleet["comm"], on_wire)
+    # the fleet converges like the netsim: settling time to 1e-2 within 10 %, final speeds, the gammas
+    t_fleet, t_net = fleet["settling_time_s"]["0.01"], net["settling_time_s"]["0.01"]
+    assert t_fleet is not None and abs(t_fleet - t_net) <= 0.1 * t_net, (t_fleet, t_net)
+    assert fleet["final_spread"] < 1e-3 and net["final_spread"] < 1e-3
+    for r in sc.robot_ids:
+        assert abs(fleet["final_speed_mps"][r] - net["final_speed_mps"][r]) < 0.02
+    rec = read_recording(out / "recording.mcap")
+    ts = rec.timeseries(sc.robot_ids)
+    assert spread(ts)[-1] < 1e-3
+    # gamma of every robot, at every record from 1 s on, within 0.05 rad of the netsim's (the first
+    # second is the path-following transient, where a few ms of wire latency move it most)
+    net_ts = Timeseries.read_csv(tmp_path / "netsim" / "timeseries.csv")
+    common, ka, kb = np.intersect1d(np.round(ts.t, 6), np.round(net_ts.t, 6), return_indices=True)
+    assert common.size >= 590 and common[-1] >= 60.0
+    dg = np.abs(ts["gamma"][ka] - net_ts["gamma"][kb])[common >= 1.0]
+    print(f"settling 1e-2: fleet {t_fleet} s, netsim {t_net} s; final spread fleet {fleet['final_spread']:.3g}, "
+          f"netsim {net['final_spread']:.3g}; max |gamma_fleet - gamma_netsim| after 1 s {np.nanmax(dg):.3g}")
+    assert np.nanmax(dg) < 0.05, float(np.nanmax(dg))
