@@ -3,6 +3,7 @@ paper's fleet in the RobotNode netsim."""
 
 from __future__ import annotations
 
+import json
 import math
 import re
 from pathlib import Path
@@ -196,3 +197,18 @@ def test_fault_free_event_run_never_drops_a_neighbour(tmp_path):
         for j, k in c["rx"].items():
             assert k == sent[j], (r, j, k, sent[j])
     assert m["final_spread"] < 1e-4
+
+
+def test_cli_compiled_on_event_mode_is_one_line_and_exit_2(tmp_path, capsys):
+    from sim.cli import main
+
+    assert main(["netsim", str(EVENT), "--out", str(tmp_path / "x"), "--engine", "compiled"]) == 2
+    err = capsys.readouterr().err
+    assert err == f'{EVENT}: comm.mode: the compiled netsim does not run "event" yet (use --engine nodes)\n'
+    assert not (tmp_path / "x").exists()
+    # `pathsync sim` of an event-mode scenario runs the RobotNode netsim
+    assert main(["sim", str(EVENT), "--out", str(tmp_path / "sim"), "--duration", "1"]) == 0
+    meta = json.loads((tmp_path / "sim" / "meta.json").read_text())
+    assert (meta["kind"], meta["engine"]) == ("netsim", "nodes")
+    m = json.loads((tmp_path / "sim" / "metrics.json").read_text())
+    assert m["comm"]["mode"] == "event" and m["comm"]["messages_sent_total"] < 4 * 101
