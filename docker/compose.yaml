@@ -257,6 +257,9 @@ configs:
       psi1_rad = 0.7853981633974483
       v_mps = 2.0
       r_radps = 0.0
+
+      [comm]
+      mode = "periodic"
 networks:
   fleet:
     driver: bridge
