@@ -34,7 +34,12 @@ from agent.zconfig import zenoh_config
 FLUSH_S = 0.25  # wall seconds between two flushes of the MCAP file (what a crash may lose)
 RECORDER_NICE = 5  # the recorder yields the CPU to the robots
 DRAIN_S = 0.01  # wall seconds between two drains of Zenoh's queue
-QUEUE = 1 << 16  # samples Zenoh holds for the recorder between two drains
+# Samples Zenoh holds for the recorder between two drains.  A queued sample can pin the whole receive
+# buffer it was read into (tens of KiB): a full queue of 2**16 samples held 2.1 GiB in a soak at time
+# scale 20, where a burst of catching-up robots outran the recorder.  2**12 bounds that near 130 MiB,
+# and is still 40 ms of a 100-robot fleet at 1 kHz; what overflows is dropped by Zenoh and shows up
+# as the recorder's missing messages (sim/fleet/outcome.py).
+QUEUE = 1 << 12
 _U32 = 2**32
 _U63 = 2**63 - 1
 MAX_RECORDED_BYTES = 64 * 1024
@@ -292,9 +297,13 @@ def run_recorder(fleet: str, connect: list[str], out: str, *, mode: str = "clien
                 live = session.liveliness().declare_subscriber(all_alive_keys(fleet), on_alive, history=True)
                 print("recorder ready", flush=True)
 
-                def drain() -> None:
-                    while (sample := sub.try_recv()) is not None:
+                def drain(limit: int | None = QUEUE) -> None:
+                    # at most a queue's worth a pass, so that flushes and scene updates still come
+                    # when samples arrive faster than they are written
+                    n = 0
+                    while (limit is None or n < limit) and (sample := sub.try_recv()) is not None:
                         rec.on_sample(str(sample.key_expr), sample.payload.to_bytes(), time.time_ns())
+                        n += 1
 
                 while not stop.is_set():
                     try:
@@ -306,7 +315,7 @@ def run_recorder(fleet: str, connect: list[str], out: str, *, mode: str = "clien
                         rec.scene.tick(time.time_ns())
                     if time.monotonic() - rec.last_flush >= FLUSH_S:
                         rec.flush()
-                drain()
+                drain(None)
                 if rec.scene is not None:
                     rec.scene.tick(time.time_ns(), force=True)  # the last positions
                 sub.undeclare()
