@@ -100,6 +100,7 @@ def main(argv: list[str] | None = None) -> int:
     series: dict[str, list[tuple[float, dict[str, float]]]] = {}
     t0 = time.monotonic()
     seen_agents = False
+    last_round = -1.0
     try:
         while p.poll() is None:
             now = time.monotonic() - t0
@@ -108,8 +109,14 @@ def main(argv: list[str] | None = None) -> int:
             seen_agents |= agents_now
             if seen_agents and not agents_now:
                 # the agents are done: what follows is the launcher writing the run directory
-                # (reading the recording, comparing with the simulator), which is not the soak
+                # (reading the recording, comparing with the simulator), which is not the soak.
+                # The round before may have caught them exiting (closing files, freeing memory):
+                # it is not the steady state either
+                for pts in series.values():
+                    if pts and pts[-1][0] == last_round:
+                        pts.pop()
                 break
+            last_round = now
             line = []
             for pid, (_, name) in sorted(pids.items(), key=lambda kv: kv[1]):
                 s = sample(pid)
@@ -135,6 +142,8 @@ def main(argv: list[str] | None = None) -> int:
     summary: dict[str, dict[str, float | int | None]] = {}
     print(f"\n{'process':<16}{'RSS start':>10}{'RSS end':>9}{'growth':>8}{'MiB/h':>8}{'fds':>9}{'threads':>8}{'CPU %':>7}")
     for key, pts in sorted(series.items()):
+        if not pts:
+            continue
         t = np.array([a for a, _ in pts])
         after = t >= warm
         rss = np.array([s["rss_mib"] for _, s in pts])
