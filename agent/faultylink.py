@@ -6,7 +6,8 @@ j -> me, drawn by the same `agent.linkfaults.LinkFaultReceiver` that the simulat
 with the same fates (`agent.fate`: a function of the seed, the link and the message's seq), in the
 robot's own simulated time (its injected clock); `deliver_due()`, called right after the transport's poll at each control tick,
 hands the node every copy that is due.  The node's code is the same with or without it.  Faults are
-reported aggregated (`agent.linkfaults.Tallies`).
+reported aggregated (`agent.linkfaults.Tallies`); the seqs seen and dropped on each link are kept in a
+`LinkRecord`, whose chunks `take_record()` hands to the robot's telemetry (the per-link drop record).
 
 Difference from the simulated network, by construction: the time windows of the faults are judged
 when the message reaches this process (at the receiver's simulated time), not when it was sent.  The
@@ -19,7 +20,7 @@ from __future__ import annotations
 from typing import Callable, Sequence
 
 from agent.faults import FaultSchedule
-from agent.linkfaults import Emit, LinkFaultReceiver, Tallies
+from agent.linkfaults import Emit, LinkFaultReceiver, LinkRecord, Tallies
 
 
 class FaultyLinks:
@@ -30,7 +31,8 @@ class FaultyLinks:
         self.inner = inner
         self.now_s = now_s  # the robot's simulated time; None before the epoch is known
         self.tallies = Tallies(emit)
-        self.receiver = LinkFaultReceiver(schedule, seed, robot, sorted(neighbours), self.tallies)
+        self.record = LinkRecord()
+        self.receiver = LinkFaultReceiver(schedule, seed, robot, sorted(neighbours), self.tallies, self.record)
 
     @property
     def counts(self) -> dict[str, int]:
@@ -63,6 +65,10 @@ class FaultyLinks:
         for sender, payload in self.receiver.due(now):
             self.inner.on_s(sender, payload)
         self.tallies.flush(now)
+
+    def take_record(self) -> dict[str, dict] | None:
+        """The per-link record of the seqs seen and dropped since the last call (None if nothing was seen)."""
+        return self.record.take() if self.record else None
 
     def close(self) -> None:
         """Emit what the tallies still hold."""

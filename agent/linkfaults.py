@@ -8,7 +8,9 @@ messages go no further; each delivered copy, two when duplicated, waits until it
 reorder hold has passed); `due(now)` hands back every copy due, in order of due time and then of
 acceptance.  What the faults did is told to a `FaultReport`: `PerMessageLog` logs every fault as
 one event (the networked simulator), `Tallies` aggregates them per link and kind over AGGREGATE_S
-simulated seconds (the fleet, where one event per message would flood the events topic).
+simulated seconds (the fleet, where one event per message would flood the events topic).  Given a
+`LinkRecord`, the receiver also notes the seq of every message it saw and of every one it dropped, per
+link (the fleet's per-link drop record, `drops.json`: the events keep their aggregation).
 """
 
 from __future__ import annotations
@@ -20,6 +22,7 @@ from typing import Callable, Protocol, Sequence
 import msgpack
 
 from agent.faults import FaultSchedule, Link, LinkChannel, link_name
+from agent.seqruns import SeqRuns
 
 AGGREGATE_S = 1.0  # simulated seconds per aggregated fault event (Tallies)
 DUE_TOL_S = 1e-9  # a copy due within this of now is due now
@@ -48,10 +51,11 @@ class LinkFaultReceiver:
     """Every directed link sender -> `robot`, with the faults of `schedule` applied."""
 
     def __init__(self, schedule: FaultSchedule, seed: int, robot: str, senders: Sequence[str],
-                 report: FaultReport) -> None:
+                 report: FaultReport, record: "LinkRecord | None" = None) -> None:
         self.schedule = schedule
         self.robot = robot
         self.report = report
+        self.record = record
         self.channels = {j: LinkChannel(schedule, (j, robot), seed) for j in senders}
         self._cut = {j: False for j in self.channels}
         self.watches_cuts = bool(schedule.cuts or schedule.switching)
@@ -66,6 +70,8 @@ class LinkFaultReceiver:
         self.counts["received"] += 1
         seq = payload_seq(payload)
         fate = self.channels[sender].fate(now, seq)  # a function of the message's seq (agent.fate)
+        if self.record is not None:
+            self.record.saw(sender, seq, fate.dropped or ("cut" if fate.cut else ""))
         if fate.cut:
             self.counts["cut"] += 1  # the cut itself is reported when it begins
             return
@@ -116,6 +122,50 @@ class LinkFaultReceiver:
         if self.watches_cuts:
             for j in self._cut:
                 self.watch(j, now)
+
+
+class LinkRecord:
+    """The seqs a receiver saw on each of its links, and those it dropped by reason ("loss", "burst",
+    "cut"), since the last `take()`: a chunk, written as runs (`agent.seqruns`), that travels in the
+    robot's telemetry (`link_record`) and ends up in the run directory's drops.json.  A chunk holds both
+    what was seen and what was dropped, so a chunk lost on the way leaves the record consistent (those
+    messages were just not seen).  Messages without a readable seq are only counted."""
+
+    def __init__(self) -> None:
+        self._seen: dict[str, SeqRuns] = {}
+        self._dropped: dict[str, dict[str, SeqRuns]] = {}
+        self._unsequenced: dict[str, int] = {}
+
+    def saw(self, sender: str, seq: int | None, dropped: str) -> None:
+        if seq is None:
+            self._unsequenced[sender] = self._unsequenced.get(sender, 0) + 1
+            return
+        runs = self._seen.get(sender)
+        if runs is None:
+            runs = self._seen[sender] = SeqRuns()
+        runs.add(seq)
+        if dropped:
+            by = self._dropped.setdefault(sender, {})
+            if dropped not in by:
+                by[dropped] = SeqRuns()
+            by[dropped].add(seq)
+
+    def __bool__(self) -> bool:
+        return bool(self._seen or self._unsequenced)
+
+    def take(self) -> dict[str, dict]:
+        """The chunk since the last take, by sender: {"seen": runs, "dropped": {reason: runs}, "unsequenced": n}
+        (the last two only when not empty); the record starts empty again."""
+        out: dict[str, dict] = {}
+        for sender in sorted(set(self._seen) | set(self._unsequenced)):
+            chunk: dict = {"seen": self._seen[sender].runs() if sender in self._seen else []}
+            if sender in self._dropped:
+                chunk["dropped"] = {k: v.runs() for k, v in sorted(self._dropped[sender].items())}
+            if sender in self._unsequenced:
+                chunk["unsequenced"] = self._unsequenced[sender]
+            out[sender] = chunk
+        self._seen, self._dropped, self._unsequenced = {}, {}, {}
+        return out
 
 
 class PerMessageLog:

@@ -8,7 +8,8 @@ SIGINT, or when the launcher that started it dies.
 
 With a [faults] table in the scenario (agent.faults), the link faults are
 applied on this robot's receive path by `agent.faultylink.FaultyLinks`, per
-directed link neighbour -> me, and the node's failure handling takes its
+directed link neighbour -> me (each telemetry sample then carries, as `link_record`, the seqs
+each link saw and dropped since the previous sample), and the node's failure handling takes its
 settings from [faults.agent]: liveliness changes reach `RobotNode.set_alive`
 (unless `liveliness = false`), and the node's neighbour_dropped /
 neighbour_readmitted changes are published as events.  Node faults (crash,
@@ -158,6 +159,11 @@ class AgentProcess:
 
     def _publish_telemetry(self, payload: bytes) -> None:
         assert self.transport is not None
+        record = self.links.take_record() if self.links is not None else None
+        if record is not None:  # the seqs the link faults saw and dropped since the last sample
+            sample = msgpack.unpackb(payload)
+            sample["link_record"] = record
+            payload = msgpack.packb(sample)
         self.transport.publish_telemetry(payload)
 
     # Inbound, called on the event loop

@@ -12,6 +12,7 @@ import numpy as np
 from sim.engine.ideal import simulate
 from sim.fleet.judge import Watched, judge_run, live_at_end, robot_windows
 from sim.results import rundir
+from sim.results.drops import write_drops
 from sim.results.metrics import scenario_metrics, spread
 from sim.results.recording import Recording, read_recording
 from sim.results.timeseries import Timeseries
@@ -23,7 +24,7 @@ Event = tuple[float, str, str, str]
 def write_fleet_outputs(sc: Scenario, d: Path, extra_events: Iterable[Event], *, kind: str,
                         compare_sim: bool = True, watched: Watched | None = None) -> tuple[Recording, dict[str, Any]]:
     """timeseries.csv, events.csv (the recording's events, plus those applied from outside the fleet that
-    the recorder missed) and metrics.json of a fleet run, from d/recording.mcap.  With what a conductor
+    the recorder missed), drops.json (with link faults) and metrics.json of a fleet run, from d/recording.mcap.  With what a conductor
     watched while the run went on, metrics.json has the run's realtime verdict (sim.fleet.judge)."""
     rec = read_recording(d / "recording.mcap")
     ts = rec.timeseries(sc.robot_ids)
@@ -31,6 +32,7 @@ def write_fleet_outputs(sc: Scenario, d: Path, extra_events: Iterable[Event], *,
     seen = set(rec.events)
     rundir.write_events(d, sorted(list(rec.events) + [e for e in extra_events if e not in seen], key=lambda e: e[0]))
     windows = robot_windows(sc, sc.duration_s, watched.late_s if watched is not None else None)
+    write_drops(d, rec.telemetry)  # drops.json: the seqs each link saw and dropped
     metrics = fleet_metrics(sc, rec, ts, live_at_end(windows, sc.duration_s))
     metrics["kind"] = kind
     if compare_sim and ts.t.size and "t_final_s" in metrics:

@@ -49,7 +49,7 @@ TELEMETRY_SCHEMA = {"title": "pathsync.Telemetry", "type": "object", "properties
                                        "N", "V2")},
     "degree": {"type": "integer"}, "ticks": {"type": "integer"}, "deadline_misses": {"type": "integer"},
     "vd_out_of_range": {"type": "integer"}, "published": {"type": "integer"},
-    "rx": {"type": "object"}, "drops": {"type": "object"}}}
+    "rx": {"type": "object"}, "drops": {"type": "object"}, "link_record": {"type": "object"}}}
 ALIVE_SCHEMA = {"title": "pathsync.Liveliness", "type": "object", "properties": {
     "robot": {"type": "string"}, "alive": {"type": "boolean"}}}
 EVENT_SCHEMA = {"title": "pathsync.Event", "type": "object", "properties": {
