@@ -101,12 +101,13 @@ def test_fleet_drops_exactly_the_messages_the_netsim_drops(procs, tmp_path):
                              repr(DURATION_S), "--allow-lag", "--no-compare"))
     output, _ = p.communicate(timeout=120)
     assert p.returncode == 0, output.decode(errors="replace")
-    done = subprocess.run(pathsync("netsim", str(sc), "--out", str(sim), "--duration", repr(DURATION_S)),
-                          cwd=REPO, capture_output=True, text=True, timeout=120)
-    assert done.returncode == 0, done.stderr
-    assert read_json(fleet / "meta.json")["seed"] == read_json(sim / "meta.json")["seed"] == 1
+    for engine in ("compiled", "nodes"):  # both engines log every drop, message by message
+        done = subprocess.run(pathsync("netsim", str(sc), "--out", str(sim / engine), "--duration", repr(DURATION_S),
+                                       "--engine", engine), cwd=REPO, capture_output=True, text=True, timeout=120)
+        assert done.returncode == 0, done.stderr
+        assert read_json(fleet / "meta.json")["seed"] == read_json(sim / engine / "meta.json")["seed"] == 1
 
-    cmp = compare_drops(fleet, sim)
+    cmp = compare_drops(fleet, sim / "compiled")
     for link, v in cmp["links"].items():
         print(f"fates: {link}: seen {v['seen']}, dropped fleet {v['dropped_fleet']} {v['by_reason_fleet']}, "
               f"netsim {v['dropped_sim']}; fleet only {v['fleet_only'][:5]}, netsim only {v['sim_only'][:5]}")
@@ -125,18 +126,77 @@ def test_fleet_drops_exactly_the_messages_the_netsim_drops(procs, tmp_path):
         else:
             assert abs(frac - LOSS_P) < 0.06 and v["by_reason_fleet"]["burst"] == 0, (link, frac)
     assert cmp["equal"]
+    assert compare_drops(fleet, sim / "nodes") == cmp  # the reference engine: the same, link by link
     # the events keep their aggregation: one drop event per link, reason and simulated second (or so)
     events = (fleet / "events.csv").read_text().splitlines()
     drops = [e for e in events if ",drop," in e]
     assert drops and all("aggregated over" in e for e in drops)
     assert len(drops) <= 8 * 2 * (DURATION_S + 2)
-    # the netsim logs every drop: its pairs cover the fleet's
-    sim_pairs = dropped_pairs(sim)
-    assert sum(len(v) for v in sim_pairs.values()) > cmp["dropped"]
+    # the library's pairs: the fleet's (link, seq, reason) are among the netsim's, which logs every drop
+    fleet_pairs, sim_pairs = dropped_pairs(fleet), dropped_pairs(sim / "nodes")
+    assert {(link, q, r) for link, d in fleet_pairs.items() for q, r in d.items()} \
+        <= {(link, q, r) for link, d in sim_pairs.items() for q, r in d.items()}
+    assert sum(len(v) for v in sim_pairs.values()) > 1.5 * cmp["dropped"]  # it sends at 100 Hz, the fleet at 50
     # drops.json is compact: the seen seqs of a link are a handful of runs
     record = json.loads((fleet / "drops.json").read_text())
     for link, rec in record["links"].items():
         assert rec["seen_count"] == len(seen_seqs(fleet)[link]) and len(rec["seen"]) < 20, (link, rec["seen"][:5])
+
+
+
+RESTART_FAULTS = f"""
+# -- faults --
+[[faults.loss]]
+p = {LOSS_P}
+
+[[faults.gilbert_elliott]]
+link = "r2->r3"            # into the robot that restarts: its new process starts the chain again
+p = 0.05
+r = 0.2
+1-h = 1.0
+1-k = 0.0
+
+[[faults.crash]]
+robot = "r3"
+at_s = 3.0
+
+[[faults.restart]]
+robot = "r3"
+at_s = 6.0
+state = "fresh"
+"""
+
+
+def test_a_restarted_process_keeps_the_fates(procs, tmp_path):
+    """r3 crashes at 3 s and a new process takes over at 6 s: the fates on its links (into it, with a burst
+    chain on r2 -> r3, and out of it) are still the netsim's, message by message.  Seqs from the crash to
+    just after the restart are left out: a SIGKILL lands some wall milliseconds late, so the fleet's r3 may
+    have sent seqs past 3 s that the netsim's never sent."""
+    sc = copy_scenario(tmp_path, "loss.toml", "fates-restart", {}, faults=RESTART_FAULTS)
+    fleet, sim = tmp_path / "fleet", tmp_path / "sim"
+    p = procs.start(pathsync("up", str(sc), "--out", str(fleet), "--time-scale", repr(K), "--duration",
+                             repr(DURATION_S), "--allow-lag", "--no-compare"))
+    output, _ = p.communicate(timeout=120)
+    assert p.returncode == 0, output.decode(errors="replace")
+    r3 = [q for q in read_json(fleet / "meta.json")["processes"] if q["role"] == "agent" and q["name"] == "r3"]
+    assert len(r3) == 2 and r3[0]["pid"] != r3[1]["pid"]
+    done = subprocess.run(pathsync("netsim", str(sc), "--out", str(sim), "--duration", repr(DURATION_S)),
+                          cwd=REPO, capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stderr
+
+    def outside_the_outage(link: str, seq: int) -> bool:
+        return not 3.0 <= seq * 0.01 < 6.1
+
+    cmp = compare_drops(fleet, sim, only=outside_the_outage)
+    after = compare_drops(fleet, sim, only=lambda link, seq: "r3" in link.split("->") and seq * 0.01 >= 6.1)
+    print(f"restart fates: {cmp['seen']} messages seen, {cmp['dropped']} dropped, equal: {cmp['equal']}; "
+          f"on r3's links after its restart: {after['seen']} seen, {after['dropped']} dropped, "
+          f"{after['links']['r2->r3']['by_reason_fleet']} on r2->r3")
+    assert cmp["equal"], {k: (v["fleet_only"][:5], v["sim_only"][:5]) for k, v in cmp["links"].items()}
+    for link in ("r2->r3", "r4->r3", "r3->r2", "r3->r4"):  # the new process's links, both ways
+        assert after["links"][link]["seen"] > 0.8 * (DURATION_S - 6.1) * 50, (link, after["links"][link]["seen"])
+        assert after["links"][link]["dropped_fleet"] > 0.2 * after["links"][link]["seen"], link
+    assert after["links"]["r2->r3"]["by_reason_fleet"]["burst"] > 0
 
 
 if __name__ == "__main__":  # pragma: no cover

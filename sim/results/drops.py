@@ -22,11 +22,10 @@ import json
 import os
 import re
 from pathlib import Path
-from typing import Any, Mapping, Sequence
+from typing import Any, Callable, Mapping, Sequence
 
 from agent.seqruns import decode_runs, encode_runs, valid_runs
 from sim.results.rundata import read_events
-from sim.results.rundir import write_json
 from topology.fields import InputError, Problem
 
 DROPS_FILE = "drops.json"
@@ -74,8 +73,18 @@ def write_drops(d: Path, telemetry: Mapping[str, Sequence[Mapping[str, Any]]]) -
     record = merge_link_records(telemetry)
     if not record["links"]:
         return None
-    write_json(d / DROPS_FILE, record)
+    _write_compact(d / DROPS_FILE, record)
     return record
+
+
+def _write_compact(path: Path, record: Mapping[str, Any]) -> None:
+    """drops.json with one line per link (indented JSON would give every int of the runs its own line)."""
+    lines = [f"  {json.dumps(link)}: {json.dumps(rec, separators=(',', ':'), sort_keys=True)}"
+             for link, rec in record["links"].items()]
+    text = '{"runs": ' + json.dumps(record["runs"]) + ',\n "links": {\n' + ",\n".join(lines) + "\n}}\n"
+    tmp = path.with_suffix(".json.tmp")
+    tmp.write_text(text)
+    os.replace(tmp, path)
 
 
 def _read_drops(path: Path) -> dict[str, Any]:
@@ -123,16 +132,21 @@ def seen_seqs(run_dir: str | os.PathLike[str]) -> dict[str, list[int]]:
 
 
 def compare_drops(fleet_dir: str | os.PathLike[str], sim_dir: str | os.PathLike[str],
-                  reasons: Sequence[str] = LOST) -> dict[str, Any]:
-    """Per link, among the seqs the fleet's receiver saw: how many it saw, how many it and the simulator
-    dropped, and the seqs where they disagree (fleet_only: the fleet dropped it, the simulator did not;
-    sim_only: the other way; reason: both dropped it for different reasons).  `equal` is True when no
-    link disagrees."""
+                  reasons: Sequence[str] = LOST, only: Callable[[str, int], bool] | None = None) -> dict[str, Any]:
+    """Per link, among the seqs the fleet's receiver saw (and `only(link, seq)` keeps, e.g. outside a
+    node fault, where the two need not have sent the same seqs): how many it saw, how many it and the
+    simulator dropped, and the seqs where they disagree (fleet_only: the fleet dropped it, the simulator
+    did not; sim_only: the other way; reason: both dropped it for different reasons).  `equal` is True
+    when no link disagrees."""
     seen = seen_seqs(fleet_dir)
+    if only is not None:
+        seen = {link: [q for q in seqs if only(link, q)] for link, seqs in seen.items()}
     fleet, sim = dropped_pairs(fleet_dir, reasons), dropped_pairs(sim_dir, reasons)
     links: dict[str, Any] = {}
     for link, seqs in sorted(seen.items()):
-        f, s = fleet.get(link, {}), sim.get(link, {})
+        kept = set(seqs)
+        f = {q: r for q, r in fleet.get(link, {}).items() if q in kept}
+        s = sim.get(link, {})
         s_seen = {q: s[q] for q in seqs if q in s}
         links[link] = {
             "seen": len(seqs), "dropped_fleet": len(f), "dropped_sim": len(s_seen),

@@ -5,6 +5,7 @@
     timeseries.csv   t, robot, x, y, psi, s, gamma, x1, y1, psi1, v, vd, r, F, N, V2
     events.csv       t, kind, robot, detail
     metrics.json     speeds, spread, settling times, path errors, vd bound count
+    drops.json       (fleet runs with link faults) the seqs each link saw and dropped (sim.results.drops)
 
 While a run is being written the directory holds a file INCOMPLETE; it is removed
 only once every file is complete, so a directory with it was interrupted.
