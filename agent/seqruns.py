@@ -63,6 +63,11 @@ def decode_runs(runs: Iterable[Run]) -> Iterator[int]:
         yield from range(first, last + 1, step)
 
 
+def runs_size(runs: Iterable[Run]) -> int:
+    """How many seqs the runs hold."""
+    return sum((last - first) // step + 1 for first, last, step in runs)
+
+
 def valid_runs(obj: object) -> bool:
     """Whether obj is a list of [first, last, step] ints with first <= last and step >= 1."""
     return isinstance(obj, list) and all(

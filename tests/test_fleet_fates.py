@@ -78,6 +78,10 @@ def test_link_record_chunks_hold_seen_and_dropped_and_merge_into_drops_json():
     assert merged["links"]["r1->r2"] == {"seen": [[2, 10, 2]], "seen_count": 5, "dropped": {"loss": [[4, 6, 2], [10, 10, 1]]},
                                          "dropped_count": {"loss": 3}}
     assert merged["links"]["r3->r2"]["unsequenced"] == 1
+    # a forged or broken chunk is left out, not decoded (a run of 10^12 seqs would fill the memory)
+    forged = {"r1": {"seen": [[0, 10**12, 1]]}}, {"r1": {"seen": [[5, 1, 1]]}}, {"r1": {"seen": "all"}}
+    merged = merge_link_records({"r2": [{"link_record": first}] + [{"link_record": f} for f in forged]})
+    assert merged["links"]["r1->r2"]["seen_count"] == 4 and merged["links"]["r1->r2"]["rejected_chunks"] == 3
 
 
 def test_receiver_notes_what_it_dropped_as_the_per_message_log_does():

@@ -24,13 +24,16 @@ import re
 from pathlib import Path
 from typing import Any, Callable, Mapping, Sequence
 
-from agent.seqruns import decode_runs, encode_runs, valid_runs
+from agent.seqruns import decode_runs, encode_runs, runs_size, valid_runs
 from sim.results.rundata import read_events
 from topology.fields import InputError, Problem
 
 DROPS_FILE = "drops.json"
 LOST = ("loss", "burst")  # the drop reasons both engines log per message (cut messages are not)
 RUNS_DOC = "[first, last, step]: the seqs first, first + step, ..., last"
+# seqs one chunk (one telemetry sample's link_record, one link) may hold: a chunk covers one record period,
+# so a larger one is forged or broken, and is left out (counted as rejected_chunks) rather than decoded
+MAX_CHUNK_SEQS = 1 << 16
 _DROP_DETAIL = re.compile(r"^(\S+->\S+) seq=(\d+) (\w+)$")  # the netsim's per-message drop event
 
 
@@ -51,13 +54,16 @@ def merge_link_records(telemetry: Mapping[str, Sequence[Mapping[str, Any]]]) -> 
 def _merge(chunks: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
     seen: set[int] = set()
     dropped: dict[str, set[int]] = {}
-    unsequenced = 0
+    unsequenced = rejected = 0
     for c in chunks:
-        if valid_runs(c.get("seen")):
-            seen.update(decode_runs(c["seen"]))
-        for reason, runs in (c.get("dropped") or {}).items():
-            if valid_runs(runs):
-                dropped.setdefault(str(reason), set()).update(decode_runs(runs))
+        by = c.get("dropped", {})
+        if not (valid_runs(c.get("seen")) and isinstance(by, dict) and all(valid_runs(r) for r in by.values())
+                and runs_size(c["seen"]) + sum(runs_size(r) for r in by.values()) <= MAX_CHUNK_SEQS):
+            rejected += 1
+            continue
+        seen.update(decode_runs(c["seen"]))
+        for reason, runs in by.items():
+            dropped.setdefault(str(reason), set()).update(decode_runs(runs))
         if isinstance(c.get("unsequenced"), int):
             unsequenced += c["unsequenced"]
     out: dict[str, Any] = {"seen": encode_runs(sorted(seen)), "seen_count": len(seen),
@@ -65,6 +71,8 @@ def _merge(chunks: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
                            "dropped_count": {k: len(v) for k, v in sorted(dropped.items())}}
     if unsequenced:
         out["unsequenced"] = unsequenced
+    if rejected:
+        out["rejected_chunks"] = rejected
     return out
 
 
