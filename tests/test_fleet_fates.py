@@ -74,8 +74,10 @@ def test_link_record_chunks_hold_seen_and_dropped_and_merge_into_drops_json():
     assert not rec and rec.take() == {}
     rec.saw("r1", 10, "loss")
     second = rec.take()
-    merged = merge_link_records({"r2": [{"t": 0.1, "link_record": first}, {"t": 0.2}, {"t": 0.3, "link_record": second}]})
-    assert merged["links"]["r1->r2"] == {"seen": [[2, 10, 2]], "seen_count": 5, "dropped": {"loss": [[4, 6, 2], [10, 10, 1]]},
+    samples = [{"t": 0.1, "link_record": first}, {"t": 0.2}, {"t": 0.3, "link_record": second}]
+    merged = merge_link_records({"r2": samples})
+    assert merged["links"]["r1->r2"] == {"seen": [[2, 10, 2]], "seen_count": 5,
+                                         "dropped": {"loss": [[4, 6, 2], [10, 10, 1]]},
                                          "dropped_count": {"loss": 3}}
     assert merged["links"]["r3->r2"]["unsequenced"] == 1
     # a forged or broken chunk is left out, not decoded (a run of 10^12 seqs would fill the memory)
@@ -191,14 +193,18 @@ def test_a_restarted_process_keeps_the_fates(procs, tmp_path):
     def outside_the_outage(link: str, seq: int) -> bool:
         return not 3.0 <= seq * 0.01 < 6.1
 
+    # the new process's first tick (under load it comes on the wire later than 6 s: its clock is the wall's)
+    starts = [float(e.split(",")[0]) for e in (fleet / "events.csv").read_text().splitlines() if ",start,r3," in e]
+    assert len(starts) == 2 and 6.0 <= starts[1] < DURATION_S - 2.0, starts
     cmp = compare_drops(fleet, sim, only=outside_the_outage)
     after = compare_drops(fleet, sim, only=lambda link, seq: "r3" in link.split("->") and seq * 0.01 >= 6.1)
-    print(f"restart fates: {cmp['seen']} messages seen, {cmp['dropped']} dropped, equal: {cmp['equal']}; "
+    print(f"restart fates: new r3 from t = {starts[1]:.2f} s; {cmp['seen']} messages seen, {cmp['dropped']} "
+          f"dropped, equal: {cmp['equal']}; "
           f"on r3's links after its restart: {after['seen']} seen, {after['dropped']} dropped, "
           f"{after['links']['r2->r3']['by_reason_fleet']} on r2->r3")
     assert cmp["equal"], {k: (v["fleet_only"][:5], v["sim_only"][:5]) for k, v in cmp["links"].items()}
     for link in ("r2->r3", "r4->r3", "r3->r2", "r3->r4"):  # the new process's links, both ways
-        assert after["links"][link]["seen"] > 0.8 * (DURATION_S - 6.1) * 50, (link, after["links"][link]["seen"])
+        assert after["links"][link]["seen"] > 0.8 * (DURATION_S - starts[1]) * 50, (link, after["links"][link]["seen"])
         assert after["links"][link]["dropped_fleet"] > 0.2 * after["links"][link]["seen"], link
     assert after["links"]["r2->r3"]["by_reason_fleet"]["burst"] > 0
 

@@ -135,7 +135,8 @@ def seen_seqs(run_dir: str | os.PathLike[str]) -> dict[str, list[int]]:
     """link -> the seqs a fleet's link-fault receivers saw, from drops.json."""
     path = Path(run_dir) / DROPS_FILE
     if not path.is_file():
-        raise InputError([Problem(os.fspath(path), "links", "no such file (only a fleet run with link faults has one)")])
+        raise InputError([Problem(os.fspath(path), "links",
+                                  "no such file (only a fleet run with link faults has one)")])
     return {link: list(decode_runs(rec["seen"])) for link, rec in _read_drops(path).items()}
 
 
