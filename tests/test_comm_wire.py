@@ -87,9 +87,10 @@ def test_event_fleet_sends_on_the_wire_what_the_netsim_sends(procs, tmp_path):
              if "neighbour_dropped" in line and "silent" in line]
     assert stale == [] and "neighbour_dropped" not in net["events"]
     assert fleet["comm"]["mode"] == "event"
-    # what the robots counted is what went on the wire (their last telemetry is up to 0.1 s early)
+    # what the robots counted (by their last telemetry, up to 0.1 s before the end) is what the outside
+    # subscriber saw, to a message or two (measured: it once missed one message of three robots)
     for r in sc.robot_ids:
-        assert on_wire[r] - 10 <= fleet["comm"]["messages_sent"][r] <= on_wire[r], (r, fleet["comm"], on_wire)
+        assert abs(fleet["comm"]["messages_sent"][r] - on_wire[r]) <= 2, (r, fleet["comm"], on_wire)
         iv = fleet["comm"]["send_intervals"][r]
         assert 0.02 <= iv["send_interval_mean_s"] <= 0.25 and iv["send_interval_p99_s"] == 0.25, (r, iv)
     # the fleet converges like the netsim: settling time to 1e-2 within 10 %, final speeds, the gammas
