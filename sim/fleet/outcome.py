@@ -37,7 +37,9 @@ def write_fleet_outputs(sc: Scenario, d: Path, extra_events: Iterable[Event], *,
     metrics["kind"] = kind
     if compare_sim and ts.t.size and "t_final_s" in metrics:
         # at the last time every live robot reached: where the fleet's final values are taken
-        metrics["difference_from_sim"] = compare_with_sim(sc, ts.until(metrics["t_final_s"]), sc.duration_s)
+        # (simulated only that far: an interrupted 600 s run is not re-simulated to its 600 s)
+        metrics["difference_from_sim"] = compare_with_sim(sc, ts.until(metrics["t_final_s"]),
+                                                          min(sc.duration_s, metrics["t_final_s"] + sc.dt_s))
     if watched is not None:
         metrics["realtime"] = judge_run(
             sc, watched.time_scale, rec.telemetry, duration_s=sc.duration_s, windows=windows, latest=watched.latest,
