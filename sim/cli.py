@@ -168,9 +168,11 @@ def build_parser(*, subsystems: bool = True) -> argparse.ArgumentParser:
         return p
     # the subsystems that own their subcommands: each registered here, none by another
     from sim.docker import compose, conductor, hostfaults
+    from sim.chaos import command as chaos_command
     from sim.sweep import command as sweep_command
 
     sweep_command.add_subcommand(sub)
+    chaos_command.add_subcommand(sub)
     compose.add_subcommand(sub)
     conductor.add_subcommand(sub)
     hostfaults.add_subcommand(sub)

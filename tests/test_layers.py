@@ -14,7 +14,7 @@ PACKAGES = ("topology", "agent", "sim")
 # lowest first: a module may import its own layer's modules and those of layers below it, never above
 # ("sim" is the package's own __init__ only: every module under sim/ belongs to one of the layers after it)
 LAYERS = ("topology", "agent", "sim", "sim.args", "sim.scenario", "sim.results", "sim.engine", "sim.runs", "sim.fleet",
-          "sim.docker", "sim.sweep", "sim.cli")
+          "sim.docker", "sim.sweep", "sim.chaos", "sim.cli")
 
 
 def module_files() -> dict[str, Path]:

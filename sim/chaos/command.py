@@ -1,0 +1,128 @@
+"""`pathsync chaos`: its arguments and its three modes.
+
+    pathsync chaos SCENARIO --seeds A:B --out DIR [--envelope FILE] [--workers N | --dask ADDRESS]
+    pathsync chaos --judge RUN_DIR [--envelope FILE]           # the checkers on any run directory
+    pathsync chaos --replay-fleet FAILURE.toml [--out DIR] [--time-scale K]   # through `pathsync up`
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+from topology.fields import InputError, Problem
+
+
+def _error(field: str, message: str) -> InputError:
+    return InputError([Problem("pathsync chaos", field, message)])
+
+
+def parse_seeds(text: str) -> tuple[int, int]:
+    """'A:B' -> seeds A, A+1, ..., B-1; 'N' -> seeds 0 ... N-1."""
+    try:
+        a, b = (0, int(text)) if ":" not in text else (int(text.split(":")[0]), int(text.split(":")[1]))
+    except ValueError:
+        raise _error("--seeds", f"expected A:B (seeds A to B-1) or a count N, got {text!r}") from None
+    if a < 0 or b <= a:
+        raise _error("--seeds", f"expected 0 <= A < B, got {text!r}")
+    return a, b
+
+
+def add_subcommand(sub: Any) -> None:
+    c = sub.add_parser("chaos", help="random fault schedules from one seed, checked, shrunk, replayable")
+    c.add_argument("scenario", nargs="?", help="the fleet whose fault schedules are drawn")
+    c.add_argument("--seeds", help="A:B: seeds A to B-1 (or N: 0 to N-1)")
+    c.add_argument("--out", help="output directory (summary.json, seeds.csv, failures/)")
+    c.add_argument("--envelope", help="a TOML envelope (default: every fault kind, healed by 60 s)")
+    c.add_argument("--seed", type=int, help="the root seed (default: the scenario's)")
+    c.add_argument("--workers", type=int, help="local worker processes (default: one per core)")
+    c.add_argument("--dask", metavar="ADDRESS", help="run the seeds on this dask.distributed scheduler")
+    c.add_argument("--shrink-budget", type=int, default=None, help="runs per failing seed's shrinking")
+    c.add_argument("--judge", metavar="RUN_DIR", help="judge a run directory with the checkers")
+    c.add_argument("--replay-fleet", metavar="FILE", help="run a failure file through `pathsync up` and judge it")
+    c.add_argument("--time-scale", type=float, default=10.0, help="--replay-fleet: real time x K (default 10)")
+    c.set_defaults(func=cmd_chaos)
+
+
+def cmd_chaos(args: argparse.Namespace) -> int:
+    from sim.chaos.envelope import load_envelope
+
+    env = load_envelope(args.envelope)
+    if args.judge:
+        return cmd_judge(Path(args.judge), env)
+    if args.replay_fleet:
+        return cmd_replay(args.replay_fleet, args.out, args.time_scale, env)
+    if not args.scenario or not args.seeds or not args.out:
+        raise _error("", "give SCENARIO --seeds A:B --out DIR, or --judge RUN_DIR, or --replay-fleet FILE")
+    from sim.chaos.campaign import run_chaos
+
+    if args.workers is not None and args.workers < 1:
+        raise _error("--workers", f"must be at least 1, got {args.workers}")
+    res = run_chaos(args.scenario, parse_seeds(args.seeds), args.out, env=env, root=args.seed,
+                    workers=args.workers, dask=args.dask, shrink_budget=args.shrink_budget)
+    s = res["summary"]
+    failing = {c: n for c, n in s["failures_by_checker"].items() if n}
+    print(f"wrote {args.out}: {s['seeds']['count']} seeds, "
+          + (", ".join(f"{n} failing {c}" for c, n in failing.items()) if failing else "no failure")
+          + f"; {res['seconds_per_seed']:.3f} s per seed ({res['wall_s']:.1f} s on {res['workers']})")
+    return 1 if failing else 0
+
+
+def cmd_judge(run_dir: Path, env) -> int:
+    from sim.chaos.checkers import judge
+    from sim.results.timeseries import Timeseries
+    from sim.scenario import load_scenario
+
+    sc = load_scenario(run_dir / "scenario.toml")
+    if not (run_dir / "timeseries.csv").is_file():
+        raise _error(str(run_dir), "no timeseries.csv")
+    ts = Timeseries.read_csv(run_dir / "timeseries.csv")
+    fleet = (run_dir / "recording.mcap").exists()
+    verdict = judge(sc, ts, env.checks, env.settle_s, presence=not fleet)
+    for f in verdict.failures:
+        print(f"{run_dir}: {f.checker} FAILED at t = {f.t_s:g} s{' ' + f.robot if f.robot else ''}: {f.detail}")
+    print(f"{run_dir}: liveness {verdict.liveness}; "
+          + (f"fails {', '.join(verdict.failed)}" if verdict.failed else "every checker passes"))
+    return 1 if verdict.failed else 0
+
+
+def cmd_replay(file: str, out: str | None, time_scale: float, env) -> int:
+    """`pathsync up FILE` (at real time x K), then the checkers on its run directory; compares with the
+    checker the file's header says the simulator fails."""
+    from sim.scenario import load_scenario
+
+    load_scenario(file)  # its own errors first, one line each
+    expected = ""
+    for line in Path(file).read_text().splitlines()[:2]:
+        if " fails " in line:
+            expected = line.split(" fails ")[1].rstrip(":").strip()
+    d = Path(out) if out else Path(file).with_suffix("").with_name(Path(file).stem + "-fleet")
+    cmd = [sys.executable, "-m", "sim.cli", "up", file, "--out", str(d), "--time-scale", f"{time_scale:g}",
+           "--allow-lag", "--no-compare"]
+    print("running: pathsync " + " ".join(cmd[3:]), flush=True)
+    t0 = time.monotonic()
+    rc = subprocess.call(cmd, env=os.environ.copy())
+    if rc not in (0, 3) or not (d / "timeseries.csv").is_file():
+        print(f"{file}: the fleet run failed (exit {rc})")
+        return 1
+    print(f"fleet run: {time.monotonic() - t0:.1f} s")
+    rc = cmd_judge(d, env)
+    from sim.chaos.checkers import judge  # noqa: F401  (cmd_judge printed the verdict)
+    same = _fleet_fails(d, env, expected)
+    print(f"{file}: the fleet {'fails the same checker' if same else 'does not fail'} {expected or '(none named)'}")
+    return 0 if same else 1
+
+
+def _fleet_fails(d: Path, env, checker: str) -> bool:
+    from sim.chaos.checkers import judge
+    from sim.results.timeseries import Timeseries
+    from sim.scenario import load_scenario
+
+    sc = load_scenario(d / "scenario.toml")
+    v = judge(sc, Timeseries.read_csv(d / "timeseries.csv"), env.checks, env.settle_s, presence=False)
+    return bool(checker) and checker in v.failed

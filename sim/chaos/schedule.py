@@ -1,0 +1,185 @@
+"""One seed, one fault schedule: a `[faults]` table drawn inside an envelope.
+
+The draw is a pure function of (root seed, seed index) through numpy's Generator over
+`SeedSequence([root, index])`, so any worker on any machine draws the same schedule for the same
+seed.  Each seed is hostile in its own way (swarm testing, as TigerBeetle's VOPR): it first
+picks which fault kinds it uses, then draws each fault's window, links and parameters.  The
+schedule is the very table a scenario file holds, so a failing seed becomes a standalone
+scenario (`failure_scenario`) that `pathsync sim` runs.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Sequence
+
+import numpy as np
+
+from agent.faults import DISTRIBUTIONS
+from sim.chaos.envelope import LINK_KINDS, Envelope
+from sim.scenario import Scenario
+
+SEED_MAX = 2 ** 31  # the run's own seed (message fates) is drawn below this
+
+
+def seed_rng(root: int, index: int) -> np.random.Generator:
+    return np.random.default_rng(np.random.SeedSequence([int(root), int(index)]))
+
+
+def _r(x: float) -> float:
+    """Drawn values are kept to the millisecond / 1e-3: short, readable failure files."""
+    return float(round(float(x), 3))
+
+
+class _Draw:
+    """The draws of one seed against one scenario's robots and edges."""
+
+    def __init__(self, rng: np.random.Generator, env: Envelope, robots: Sequence[str],
+                 edges: Sequence[tuple[str, str]]) -> None:
+        self.rng, self.env, self.robots, self.edges = rng, env, list(robots), [tuple(e) for e in edges]
+
+    def uniform(self, lo: float, hi: float) -> float:
+        return _r(self.rng.uniform(lo, hi)) if hi > lo else _r(lo)
+
+    def within(self, kind: str, name: str) -> float:
+        return self.uniform(*self.env.range(kind, name))
+
+    def window(self) -> dict[str, float]:
+        heal, w = self.env.heal_s, self.env.min_window_s
+        start = self.uniform(0.0, heal - w)
+        return {"start_s": start, "end_s": self.uniform(min(heal, start + w), heal)}
+
+    def edge_subset(self) -> list[tuple[str, str]]:
+        k = int(self.rng.integers(1, len(self.edges) + 1))
+        return [self.edges[i] for i in sorted(self.rng.choice(len(self.edges), size=k, replace=False))]
+
+    def links(self, *, allow_all: bool = True) -> Any:
+        if allow_all and self.rng.random() < 0.5:
+            return "all"
+        out = []
+        for a, b in self.edge_subset():
+            way = int(self.rng.integers(3))
+            out.append(f"{a}<->{b}" if way == 0 else f"{a}->{b}" if way == 1 else f"{b}->{a}")
+        return out
+
+    # -- link faults --------------------------------------------------------------------------
+    def link_fault(self, kind: str) -> dict[str, Any]:
+        if kind == "partition":
+            return self.window() | self.partition()
+        if kind == "switching":
+            return self.switching()
+        f: dict[str, Any] = self.window() | {"links": self.links(allow_all=kind != "cut")}
+        if kind == "loss":
+            f["p"] = self.within("loss", "p")
+        elif kind == "gilbert_elliott":
+            f |= {"p": self.within("gilbert_elliott", "p"), "r": self.within("gilbert_elliott", "r")}
+        elif kind == "delay":
+            f |= {"delay_s": self.within("delay", "delay_s"), "jitter_s": self.within("delay", "jitter_s"),
+                  "distribution": DISTRIBUTIONS[int(self.rng.integers(len(DISTRIBUTIONS)))]}
+            if f["distribution"] == "none":
+                f["jitter_s"] = 0.0
+        elif kind == "duplicate":
+            f["p"] = self.within("duplicate", "p")
+        elif kind == "reorder":
+            f |= {"p": self.within("reorder", "p"), "hold_s": self.within("reorder", "hold_s")}
+        return f
+
+    def partition(self) -> dict[str, Any]:
+        shapes = ["halves", "isolate", "groups"] + (["bridge"] if len(self.robots) >= 3 else [])
+        shape = shapes[int(self.rng.integers(len(shapes)))]
+        if shape == "isolate":
+            return {"shape": shape, "robot": self.robots[int(self.rng.integers(len(self.robots)))]}
+        if shape == "bridge":
+            return {"shape": shape, "bridge": self.robots[int(self.rng.integers(len(self.robots)))]}
+        if shape == "groups":
+            side = self.rng.random(len(self.robots)) < 0.5
+            groups = [[r for r, s in zip(self.robots, side) if s], [r for r, s in zip(self.robots, side) if not s]]
+            return {"shape": shape, "groups": [g for g in groups if g]}
+        return {"shape": shape}
+
+    def switching(self) -> dict[str, Any]:
+        period = self.within("switching", "period_s")
+        on = _r(max(1e-3, period * self.within("switching", "on_fraction")))
+        edges = [{"link": f"{a}<->{b}", "phase_s": self.uniform(0.0, period)} for a, b in self.edge_subset()]
+        return self.window() | {"period_s": period, "on_s": min(on, period), "edges": edges}
+
+    # -- node faults ----------------------------------------------------------------------------
+    def crash(self, robot: str) -> tuple[list[dict[str, Any]], tuple[float, float]]:
+        """A crash of `robot` (and perhaps its restart) and the interval it is down."""
+        env = self.env
+        lo, hi = env.range("crash", "down_s")
+        down = self.uniform(lo, min(hi, env.heal_s))
+        restart = self.rng.random() < env.restart_p
+        state = env.restart_states[int(self.rng.integers(len(env.restart_states)))]
+        latest = (env.fresh_by_s if state == "fresh" else env.heal_s) - down
+        if restart and latest < 0:
+            restart = False
+        at = self.uniform(0.0, latest if restart else env.heal_s - env.min_window_s)
+        out = [{"kind": "crash", "robot": robot, "at_s": at}]
+        if not restart:
+            return out, (at, float("inf"))
+        back = _r(at + down)
+        out.append({"kind": "restart", "robot": robot, "at_s": back, "state": state})
+        return out, (at, back)
+
+    def pause(self, robot: str) -> tuple[list[dict[str, Any]], tuple[float, float]]:
+        lo, hi = self.env.range("pause", "pause_s")
+        length = self.uniform(lo, min(hi, self.env.heal_s))
+        start = self.uniform(0.0, self.env.heal_s - length)
+        end = _r(start + length)
+        return [{"kind": "pause", "robot": robot, "start_s": start, "end_s": end}], (start, end)
+
+
+def _overlaps(iv: tuple[float, float], others: list[tuple[float, float]]) -> int:
+    """How many of `others` share a moment with iv, at the moment of most overlap (iv's start or
+    a later start of another)."""
+    points = [iv[0]] + [o[0] for o in others if iv[0] <= o[0] < iv[1]]
+    return max(sum(1 for o in others if o[0] <= p < o[1]) for p in points)
+
+
+def draw_faults(root: int, index: int, env: Envelope, robots: Sequence[str],
+                edges: Sequence[tuple[str, str]]) -> tuple[int, dict[str, Any]]:
+    """(the run's seed, the [faults] table) of seed `index` under `root`."""
+    rng = seed_rng(root, index)
+    run_seed = int(rng.integers(SEED_MAX))
+    d = _Draw(rng, env, robots, edges)
+    chosen = [k for k in env.kinds if rng.random() < 0.5]
+    if not chosen:
+        chosen = [env.kinds[int(rng.integers(len(env.kinds)))]]
+    faults: dict[str, Any] = {"agent": dict(env.agent)}
+    link = [k for k in chosen if k in LINK_KINDS]
+    for kind in link[: env.max_link_faults]:
+        faults.setdefault(kind, []).append(d.link_fault(kind))
+    node_kinds = [k for k in chosen if k in ("crash", "pause")]
+    free = list(robots)
+    down: dict[str, list[tuple[float, float]]] = {"crash": [], "pause": []}
+    limit = {"crash": env.max_crashed, "pause": env.max_paused}
+    for kind in node_kinds:
+        for _ in range(int(rng.integers(1, 3))):
+            if not free or limit[kind] == 0:
+                break
+            robot = free[int(rng.integers(len(free)))]
+            entries, iv = d.crash(robot) if kind == "crash" else d.pause(robot)
+            if _overlaps(iv, down[kind]) + 1 > limit[kind]:
+                continue
+            down[kind].append(iv)
+            free.remove(robot)
+            for e in entries:
+                faults.setdefault(e.pop("kind"), []).append(e)
+    return run_seed, faults
+
+
+def seed_scenario_data(sc: Scenario, env: Envelope, root: int, index: int) -> dict[str, Any]:
+    """The standalone scenario (as a TOML table) of one seed: the fleet of `sc`, the run's length and
+    seed, every control step recorded for small fleets, and the drawn [faults] table."""
+    run_seed, faults = draw_faults(root, index, env, sc.robot_ids, sc.topology.edges)
+    return scenario_data(sc, env, run_seed, faults, f"{sc.name}-chaos-{index}")
+
+
+def scenario_data(sc: Scenario, env: Envelope, run_seed: int, faults: dict[str, Any], name: str) -> dict[str, Any]:
+    data = sc.to_dict()
+    data.pop("faults", None)
+    data.pop("hosts", None)
+    every_step = len(sc.robots) <= env.checks.record_every_step_max_robots
+    data.update(name=name, seed=run_seed, duration_s=env.duration_s,
+                record_rate_hz=1.0 / sc.dt_s if every_step else sc.record_rate_hz, faults=faults)
+    return data
