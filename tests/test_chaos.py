@@ -1,0 +1,275 @@
+"""`pathsync chaos`: the envelope's validation, one seed -> one schedule, the checkers (each shown
+failing), shrinking, the known failure (no failure detection, one crash) found, shrunk and
+reproduced by `pathsync sim`, determinism across worker counts, and the Dask cluster."""
+
+from __future__ import annotations
+
+import math
+import os
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from sim.chaos.checkers import Failure, check_liveness, check_safety, heal_time, judge
+from sim.chaos.envelope import Checks, Envelope, load_envelope
+from sim.chaos.schedule import draw_faults, scenario_data, seed_scenario_data
+from sim.chaos.shrink import count_faults, shrink
+from sim.cli import main
+from sim.results.timeseries import Timeseries
+from sim.scenario import load_scenario, load_scenario_dict
+
+REPO = Path(__file__).resolve().parent.parent
+PAPER = str(REPO / "scenarios" / "paper.toml")
+# a short campaign: faults by 10 s, judged 30 s later (each run 42 s of virtual time)
+SHORT = """
+heal_s = 10.0
+settle_s = 30.0
+hold_s = 2.0
+[crash]
+down_s = [1.0, 3.0]
+fresh_by_s = 5.0
+[pause]
+pause_s = [0.5, 3.0]
+[checks]
+transient_s = 10.0
+watch_every = 0
+"""
+
+
+def envelope(tmp_path: Path, extra: str = "", name: str = "env.toml") -> Path:
+    p = tmp_path / name
+    p.write_text(SHORT + extra)
+    return p
+
+
+# -- the envelope ------------------------------------------------------------------------------------
+def test_default_envelope_covers_every_kind_and_heals_by_60_s():
+    env = load_envelope(None)
+    assert env.kinds == ("loss", "gilbert_elliott", "delay", "duplicate", "reorder", "cut", "partition",
+                         "switching", "crash", "pause")
+    assert (env.heal_s, env.settle_s, env.duration_s) == (60.0, 60.0, 125.0)
+    assert env.range("delay", "delay_s") == (0.0, 1.0)
+
+
+@pytest.mark.parametrize("text, line", [
+    ('kinds = ["loss", "meteor"]', "kinds[1]: must be one of loss, gilbert_elliott"),
+    ("[loss]\np = [0.5, 0.1]", "loss.p: expected low <= high, both finite, got [0.5, 0.1]"),
+    ("[loss]\np = [0.5, 2.0]", "loss.p: must be probabilities in [0, 1], got [0.5, 2]"),
+    ("heal_s = -1", "heal_s: must be positive, got -1"),
+    ("[crash]\nstates = ['warm']", "crash.states[0]: must be 'fresh' or 'resume', got 'warm'"),
+    ("max_crashd = 2", "max_crashd: unknown key"),
+])
+def test_a_bad_envelope_field_is_one_line_naming_file_and_field(tmp_path, capsys, text, line):
+    p = tmp_path / "bad.toml"
+    p.write_text(text + "\n")
+    assert main(["chaos", PAPER, "--seeds", "0:1", "--out", str(tmp_path / "o"), "--envelope", str(p)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith(f"{p}: {line}"), err
+
+
+def test_bad_seeds_exit_2(tmp_path, capsys):
+    assert main(["chaos", PAPER, "--seeds", "5:5", "--out", str(tmp_path / "o")]) == 2
+    assert capsys.readouterr().err.strip() == "pathsync chaos: --seeds: expected 0 <= A < B, got '5:5'"
+
+
+# -- one seed, one schedule ------------------------------------------------------------------------
+def test_one_seed_one_schedule_within_the_envelope():
+    sc = load_scenario(PAPER)
+    env = Envelope()
+    a = draw_faults(1, 7, env, sc.robot_ids, sc.topology.edges)
+    assert a == draw_faults(1, 7, env, sc.robot_ids, sc.topology.edges)
+    assert a != draw_faults(1, 8, env, sc.robot_ids, sc.topology.edges)
+    assert a != draw_faults(2, 7, env, sc.robot_ids, sc.topology.edges)
+    kinds = set()
+    for i in range(300):
+        data = seed_scenario_data(sc, env, 1, i)
+        sched = load_scenario_dict(data, f"seed {i}").faults  # every drawn table is a valid scenario's
+        kinds |= {k for k in data["faults"] if k != "agent"}
+        assert heal_time(sched) <= env.heal_s
+        assert all(d.delay_s <= 1.0 for d in sched.delays)
+        down = [(c.at_s, next((r.at_s for r in sched.restarts if r.robot == c.robot), math.inf)) for c in sched.crashes]
+        for t, _ in down:  # never two robots crashed at once
+            assert sum(1 for a0, b0 in down if a0 <= t < b0) <= env.max_crashed
+        for r in sched.restarts:
+            assert r.state != "fresh" or r.at_s <= env.fresh_by_s
+    assert kinds == {"loss", "gilbert_elliott", "delay", "duplicate", "reorder", "cut", "partition", "switching",
+                     "crash", "restart", "pause"}
+
+
+# -- the checkers, each shown failing ---------------------------------------------------------------
+def ideal_run(duration_s: float = 30.0):
+    from sim.engine.netcompiled import simulate_compiled
+
+    sc = load_scenario_dict(scenario_data(load_scenario(PAPER), Envelope(heal_s=1.0, settle_s=duration_s - 3.0,
+                                                                         hold_s=2.0), 1, {}, "ideal"))
+    return sc, simulate_compiled(sc)
+
+
+def copy_ts(ts: Timeseries) -> Timeseries:
+    return Timeseries(ts.t.copy(), ts.robots, {c: v.copy() for c, v in ts.data.items()})
+
+
+def test_each_safety_checker_fails_on_its_own_fault():
+    sc, res = ideal_run()
+    checks = Checks(transient_s=10.0)
+    assert res.timeseries.t[1] == pytest.approx(sc.dt_s)  # a small fleet is recorded at every control step
+    assert check_safety(sc, res.timeseries, checks, vd_out_of_range=res.vd_out_of_range) == []
+    for column, k, value, checker in (("F", 500, math.inf, "finite"), ("x", 1200, math.nan, "finite"),
+                                      ("vd", 700, 6.5, "vd_range"), ("v", 900, -1e-3, "v_nonnegative"),
+                                      ("y1", 1500, 1.2, "path_error")):
+        ts = copy_ts(res.timeseries)
+        ts.data[column][k, 2] = value
+        got = check_safety(sc, ts, checks)
+        assert [(f.checker, f.t_s, f.robot) for f in got] == [(checker, pytest.approx(k * sc.dt_s), "r3")], column
+    ts = copy_ts(res.timeseries)
+    ts.data["y1"][900, 2] = 1.2  # within the 10 s transient: not judged
+    assert check_safety(sc, ts, checks) == []
+    got = check_safety(sc, res.timeseries, checks, rx={"r1": {"r3": 5}})
+    assert [(f.checker, f.robot, f.detail) for f in got] == [("neighbour_only", "r1",
+                                                              "accepted s from r3, not neighbours of r1")]
+    assert check_safety(sc, res.timeseries, checks, vd_out_of_range=3)[0].detail == \
+        "3 control steps with vd outside [0.1, 6]"
+
+
+def test_liveness_judges_spread_and_speeds_after_the_heal():
+    sc, res = ideal_run(40.0)
+    checks = Checks()
+    assert check_liveness(sc, res.timeseries, checks, 30.0) == ("ok", [])
+    status, got = check_liveness(sc, res.timeseries, checks, 5.0)  # no fault: heal at 0; at 5 s nothing settled
+    assert status == "failed" and got[0].checker == "liveness" and got[0].t_s == pytest.approx(5.0)
+    assert got[0].detail.startswith("spread ") and got[0].detail.endswith("(heal at 0 s, judged from 5 s)")
+    ts = copy_ts(res.timeseries)
+    ts.data["v"][-1, 3] = 4.08  # r4 2 % fast at the end
+    status, got = check_liveness(sc, ts, checks, 30.0)
+    assert status == "failed" and got[0].robot == "r4" and "2.00 % from nominal 4" in got[0].detail
+
+
+def test_the_watched_robot_node_catches_an_accepted_replay_and_a_strangers_value():
+    from agent.messages import SMessage
+    from sim.chaos.watch import WatchedNode
+
+    sc = load_scenario(PAPER)
+    found: list[Failure] = []
+    node = WatchedNode(sc.robot_config("r1"), lambda b: None, lambda b: None, allowed=frozenset({"r2", "r4"}),
+                       found=found)
+    node.receive("r2", SMessage("r2", 5, 0.05, 0.05).encode(), 0.06)
+    node.receive("r2", SMessage("r2", 3, 0.03, 0.03).encode(), 0.07)  # the node drops this replay itself
+    assert found == []
+    node._check_sequence = lambda nb, msg, now: msg  # a broken sequence check: the watch must catch it
+    node.receive("r2", SMessage("r2", 4, 0.04, 0.04).encode(), 0.08)
+    assert [(f.checker, f.detail) for f in found] == [("seq_increasing", "accepted seq 4 from r2 after seq 5")]
+    node.neighbours["r4"].last = SMessage("r3", 9, 0.09, 0.09)  # r4's slot holding r3's message
+    node.step(10)
+    assert found[-1] == Failure("neighbour_only", pytest.approx(0.1), "r1", "the value held for r4 is r3's message")
+
+
+# -- shrinking ---------------------------------------------------------------------------------------
+def test_shrink_keeps_only_what_makes_it_fail():
+    faults = {"agent": {"detect_failures": True},
+              "loss": [{"start_s": 1.0, "end_s": 9.0, "links": "all", "p": 0.4}],
+              "delay": [{"start_s": 2.0, "end_s": 8.0, "links": ["r1<->r2", "r3->r4"], "delay_s": 0.8}],
+              "crash": [{"robot": "r2", "at_s": 3.0}], "restart": [{"robot": "r2", "at_s": 5.0, "state": "fresh"}]}
+    edges = [("r1", "r2"), ("r2", "r3"), ("r3", "r4"), ("r1", "r4")]
+    # "fails" while a delay of at least 0.2 s covers r2->r1 for at least 1 s
+    def fails(f):
+        return any(d["delay_s"] >= 0.2 and d["end_s"] - d["start_s"] >= 1.0
+                   and any(l in ("r1<->r2", "r2->r1") for l in d["links"]) for d in f.get("delay", []))
+    best, runs = shrink(faults, edges, fails)
+    assert best == {"agent": {"detect_failures": True},
+                    "delay": [{"start_s": 2.0, "end_s": 3.5, "links": ["r2->r1"], "delay_s": 0.2}]}
+    assert count_faults(best) == 1 and 0 < runs < 200
+
+
+# -- whole campaigns -------------------------------------------------------------------------------
+def test_no_failure_detection_one_crash_is_found_shrunk_and_fails_in_pathsync_sim(tmp_path, capsys):
+    env = tmp_path / "env.toml"
+    env.write_text("max_link_faults = 2\n" + SHORT.replace("[crash]\n", "[crash]\nrestart_p = 0.0\n")
+                   + "[agent]\ndetect_failures = false\n")
+    out = tmp_path / "c"
+    assert main(["chaos", PAPER, "--seeds", "0:8", "--out", str(out), "--envelope", str(env), "--workers", "1"]) == 1
+    import json
+    s = json.loads((out / "summary.json").read_text())
+    live = s["failed_seeds"]["liveness"]
+    assert live and set(s["failed_seeds"]) == {"liveness"}
+    # every seed that drew a crash (none restarts) fails liveness; no other seed does
+    rows = (out / "seeds.csv").read_text().splitlines()[1:]
+    assert live == [int(r.split(",")[0]) for r in rows if "crash" in r.split(",")[3]]
+    for i in live:
+        f = out / "failures" / f"{i}.toml"
+        sc = load_scenario(f)
+        assert len(sc.faults.crashes) == 1 and not sc.faults.has_link_faults
+        assert not (sc.faults.restarts or sc.faults.pauses)
+    f = out / "failures" / f"{live[0]}.toml"
+    assert main(["sim", str(f), "--out", str(tmp_path / "sim")]) == 0
+    capsys.readouterr()
+    assert main(["chaos", "--judge", str(tmp_path / "sim"), "--envelope", str(env)]) == 1
+    assert "liveness FAILED" in capsys.readouterr().out
+
+
+def test_the_same_seeds_give_the_same_summary_and_failures_whatever_the_workers(tmp_path):
+    env = envelope(tmp_path, "[agent]\ndetect_failures = false\n")
+    outs = []
+    for k, workers in enumerate(("1", "2")):
+        out = tmp_path / f"run{k}"
+        main(["chaos", PAPER, "--seeds", "3:9", "--out", str(out), "--envelope", str(env), "--workers", workers])
+        outs.append(out)
+    a, b = outs
+    assert (a / "summary.json").read_bytes() == (b / "summary.json").read_bytes()
+    assert (a / "seeds.csv").read_bytes() == (b / "seeds.csv").read_bytes()
+    names = sorted(p.name for p in (a / "failures").iterdir())
+    assert names and names == sorted(p.name for p in (b / "failures").iterdir())
+    for n in names:
+        assert (a / "failures" / n).read_bytes() == (b / "failures" / n).read_bytes()
+    assert b"wall" not in (a / "summary.json").read_bytes()
+
+
+# -- Dask -------------------------------------------------------------------------------------------
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+DASK_SEEDS = "0:40"  # the issue asks 200; 40 keep this test near 30 s on two shared cores
+
+
+def test_dask_cluster_gives_the_same_summary_as_a_local_run(tmp_path):
+    pytest.importorskip("distributed")
+    env_file = envelope(tmp_path, "[agent]\ndetect_failures = false\n")
+    port = free_port()
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(REPO), os.environ.get("PYTHONPATH", "")]),
+               PATHSYNC_JIT_THREADS="1")
+    dask = [sys.executable, "-m", "dask"]
+    procs = [subprocess.Popen(dask + ["scheduler", "--host", "127.0.0.1", "--port", str(port), "--no-dashboard"],
+                              cwd=tmp_path, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)]
+    try:
+        procs += [subprocess.Popen(dask + ["worker", f"tcp://127.0.0.1:{port}", "--nthreads", "1", "--nworkers", "1",
+                                           "--host", "127.0.0.1", "--no-dashboard", "--name", f"w{i}"],
+                                   cwd=tmp_path, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+                  for i in range(2)]
+        from distributed import Client
+        with Client(f"tcp://127.0.0.1:{port}", timeout="30s") as c:
+            c.wait_for_workers(2, timeout=60)
+        a, b = tmp_path / "dask", tmp_path / "local"
+        main(["chaos", PAPER, "--seeds", DASK_SEEDS, "--out", str(a), "--envelope", str(env_file),
+              "--dask", f"tcp://127.0.0.1:{port}"])
+        main(["chaos", PAPER, "--seeds", DASK_SEEDS, "--out", str(b), "--envelope", str(env_file), "--workers", "2"])
+        assert (a / "summary.json").read_bytes() == (b / "summary.json").read_bytes()
+        names = sorted(p.name for p in (a / "failures").iterdir())
+        assert names == sorted(p.name for p in (b / "failures").iterdir())
+        assert all((a / "failures" / n).read_bytes() == (b / "failures" / n).read_bytes() for n in names)
+        assert '"workers": "dask' in (a / "timing.json").read_text()
+    finally:
+        for p in reversed(procs):
+            p.terminate()
+        for p in procs:
+            try:
+                p.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                p.kill()
+                p.wait()
