@@ -141,7 +141,7 @@ def check_safety(sc: Scenario, ts: Timeseries, checks: Checks, *, vd_out_of_rang
         out += _first(ts, v < 0, "v_nonnegative", lambda k, i: f"v = {v[k, i]:.6g}")
     out += _path_errors(ts, life, checks)
     out += _neighbours(sc, rx or {})
-    return [f for f in out if True]
+    return out
 
 
 def _path_errors(ts: Timeseries, life: dict[str, list[tuple[float, str, str]]], checks: Checks) -> list[Failure]:
@@ -200,11 +200,14 @@ def check_liveness(sc: Scenario, ts: Timeseries, checks: Checks, settle_s: float
     t = ts.t[rows]
     nominal = sc.nominal_speeds()
     nom = np.array([nominal[r] for r in live])
+    full = ~np.isnan(g).any(axis=1)  # a record of every live robot (a fleet's recording may have gaps;
+    if not full.any():               # in the simulators a live robot without data fails `finite`)
+        return "not judged: no record after heal + settle_s holds every live robot", []
     with np.errstate(invalid="ignore"):
         sp = np.nanmax(g, axis=1) - np.nanmin(g, axis=1) if len(live) > 1 else np.zeros(t.size)
-        bad_sp = ~(sp < checks.spread)
+        bad_sp = full & ~(sp < checks.spread)
         rel = np.abs(v - nom) / nom
-        bad_v = ~(rel <= checks.speed_tolerance)
+        bad_v = ~np.isnan(v) & ~(rel <= checks.speed_tolerance)
     where = f"heal at {heal:g} s, judged from {t_judge:g} s"
     if bad_sp.any():
         k = int(np.argmax(bad_sp))

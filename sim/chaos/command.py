@@ -101,8 +101,9 @@ def cmd_replay(file: str, out: str | None, time_scale: float, env) -> int:
     for line in Path(file).read_text().splitlines()[:2]:
         if " fails " in line:
             expected = line.split(" fails ")[1].rstrip(":").strip()
-    d = Path(out) if out else Path(file).with_suffix("").with_name(Path(file).stem + "-fleet")
-    cmd = [sys.executable, "-m", "sim.cli", "up", file, "--out", str(d), "--time-scale", f"{time_scale:g}",
+    d = Path(out) if out else Path(file).with_name(Path(file).stem + "-fleet")
+    replay = _fleet_copy(file, d)
+    cmd = [sys.executable, "-m", "sim.cli", "up", str(replay), "--out", str(d), "--time-scale", f"{time_scale:g}",
            "--allow-lag", "--no-compare"]
     print("running: pathsync " + " ".join(cmd[3:]), flush=True)
     t0 = time.monotonic()
@@ -111,11 +112,28 @@ def cmd_replay(file: str, out: str | None, time_scale: float, env) -> int:
         print(f"{file}: the fleet run failed (exit {rc})")
         return 1
     print(f"fleet run: {time.monotonic() - t0:.1f} s")
-    rc = cmd_judge(d, env)
-    from sim.chaos.checkers import judge  # noqa: F401  (cmd_judge printed the verdict)
+    cmd_judge(d, env)
     same = _fleet_fails(d, env, expected)
     print(f"{file}: the fleet {'fails the same checker' if same else 'does not fail'} {expected or '(none named)'}")
     return 0 if same else 1
+
+
+FLEET_RECORD_HZ = 10.0
+
+
+def _fleet_copy(file: str, d: Path) -> Path:
+    """The failure file as the fleet runs it: recorded at FLEET_RECORD_HZ (a chaos file records every
+    control step, which a fleet's telemetry at real time x K need not carry), beside DIR."""
+    import tomli_w
+
+    from topology.fields import read_toml
+
+    data = read_toml(file)
+    data["record_rate_hz"] = min(FLEET_RECORD_HZ, float(data.get("record_rate_hz", FLEET_RECORD_HZ)))
+    path = d.with_name(d.name + ".toml")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(tomli_w.dumps(data))
+    return path
 
 
 def _fleet_fails(d: Path, env, checker: str) -> bool:
