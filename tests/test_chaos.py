@@ -273,3 +273,28 @@ def test_dask_cluster_gives_the_same_summary_as_a_local_run(tmp_path):
             except subprocess.TimeoutExpired:
                 p.kill()
                 p.wait()
+
+
+# -- regressions, each from a shrunk failure file ------------------------------------------------------
+def test_running_time_since_start_leaves_out_pauses_and_restarts_fresh():
+    from sim.chaos.checkers import running_since_start
+
+    t = np.array([0.0, 1.0, 3.0, 5.0, 8.0, 10.0])
+    got = running_since_start(t, [(2.0, "pause", ""), (4.0, "unpause", ""), (6.0, "crash", ""),
+                                  (7.0, "restart", "fresh")])
+    assert got.tolist() == [0.0, 1.0, 2.0, 3.0, 1.0, 3.0]
+
+
+def test_a_pause_during_the_initial_transient_is_no_path_error():
+    """chaos's own bug, found by a hostile envelope (seed 9, root 1): r2 paused from 1.416 s to 20.097 s
+    was judged at t = 20 s, still in its transient (|y1| = 1.1 m); the transient is running time."""
+    from sim.engine.netcompiled import simulate_compiled
+
+    faults = {"agent": {"detect_failures": True, "stale_timeout_s": 0.5},
+              "pause": [{"robot": "r2", "start_s": 1.416, "end_s": 20.097}]}
+    sc = load_scenario_dict(scenario_data(load_scenario(PAPER), Envelope(heal_s=21.0, settle_s=5.0, hold_s=1.0),
+                                          1295943087, faults, "paused-transient"))
+    res = simulate_compiled(sc)
+    k = int(np.searchsorted(res.timeseries.t, 20.2))
+    assert res.timeseries["y1"][k, 1] > 1.0  # r2 has not converged yet: it ran 1.5 s of its transient
+    assert check_safety(sc, res.timeseries, Checks(), vd_out_of_range=res.vd_out_of_range) == []

@@ -10,7 +10,7 @@ Safety:
   finite          no NaN or infinity in any state of a robot that is up (a crashed robot has no row)
   vd_range        vd within [vmin, vmax]: the engine's count over every control step, and every record
   v_nonnegative   v never below zero
-  path_error      |x1|, |y1| <= path_error_m from transient_s after each robot's (re)start
+  path_error      |x1|, |y1| <= path_error_m once a robot has run transient_s since its (re)start
   neighbour_only  no robot received (and so used) the s of a robot that is not its neighbour: the
                   engines' per-sender counts; on the RobotNode engine also every law evaluation (watch.py)
   seq_increasing  accepted sequence numbers strictly increasing per sender (RobotNode engine, watch.py)
@@ -144,14 +144,35 @@ def check_safety(sc: Scenario, ts: Timeseries, checks: Checks, *, vd_out_of_rang
     return out
 
 
+def running_since_start(t: np.ndarray, changes: list[tuple[float, str, str]]) -> np.ndarray:
+    """At each record, the seconds the robot has run (neither crashed nor paused) since its last start
+    (t = 0, or a fresh restart: both begin at the initial errors)."""
+    out = np.empty(t.size)
+    run_s, last_t, running, k = 0.0, 0.0, True, 0
+    events = [(tc, kind, state) for tc, kind, state in changes]
+    for j, tj in enumerate(t):
+        while k < len(events) and events[k][0] <= tj + 1e-9:
+            tc, kind, state = events[k]
+            run_s += (tc - last_t) if running else 0.0
+            last_t = tc
+            if kind in ("crash", "pause"):
+                running = False
+            else:
+                running = True
+                if kind == "restart" and state == "fresh":
+                    run_s = 0.0
+            k += 1
+        out[j] = run_s + ((tj - last_t) if running else 0.0)
+    return out
+
+
 def _path_errors(ts: Timeseries, life: dict[str, list[tuple[float, str, str]]], checks: Checks) -> list[Failure]:
+    """Path errors are judged once a robot has run transient_s since its (re)start: a robot paused or
+    crashed (and resumed) during its transient is still in it."""
     x1, y1 = np.abs(ts["x1"]), np.abs(ts["y1"])
     bad = np.zeros(x1.shape, dtype=bool)
     for i, r in enumerate(ts.robots):
-        starts = [0.0] + [t for t, kind, state in life[r] if kind == "restart" and state == "fresh"]
-        judged = np.ones(ts.t.size, dtype=bool)
-        for s in starts:
-            judged &= ~((ts.t >= s - 1e-9) & (ts.t < s + checks.transient_s))
+        judged = running_since_start(ts.t, life[r]) >= checks.transient_s - 1e-9
         with np.errstate(invalid="ignore"):
             bad[:, i] = judged & ((x1[:, i] > checks.path_error_m) | (y1[:, i] > checks.path_error_m))
     return _first(ts, bad, "path_error", lambda k, i: f"|x1| = {x1[k, i]:.4g} m, |y1| = {y1[k, i]:.4g} m > "
