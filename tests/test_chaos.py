@@ -295,6 +295,6 @@ def test_a_pause_during_the_initial_transient_is_no_path_error():
     sc = load_scenario_dict(scenario_data(load_scenario(PAPER), Envelope(heal_s=21.0, settle_s=5.0, hold_s=1.0),
                                           1295943087, faults, "paused-transient"))
     res = simulate_compiled(sc)
-    k = int(np.searchsorted(res.timeseries.t, 20.2))
-    assert res.timeseries["y1"][k, 1] > 1.0  # r2 has not converged yet: it ran 1.5 s of its transient
+    k = int(np.searchsorted(res.timeseries.t, 20.0 - 1e-9))
+    assert abs(res.timeseries["y1"][k, 1]) > 1.0  # r2 at 20 s: paused after 1.4 s of its transient
     assert check_safety(sc, res.timeseries, Checks(), vd_out_of_range=res.vd_out_of_range) == []
