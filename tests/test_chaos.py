@@ -72,6 +72,12 @@ def test_a_bad_envelope_field_is_one_line_naming_file_and_field(tmp_path, capsys
     assert len(err) == 1 and err[0].startswith(f"{p}: {line}"), err
 
 
+def test_the_shipped_envelopes_load():
+    hostile = load_envelope(REPO / "scenarios" / "chaos" / "hostile.toml")
+    assert (hostile.max_crashed, hostile.range("delay", "delay_s"), hostile.fresh_by_s) == (2, (0.0, 6.0), 60.0)
+    assert load_envelope(REPO / "scenarios" / "chaos" / "no-detection.toml").agent["detect_failures"] is False
+
+
 def test_bad_seeds_exit_2(tmp_path, capsys):
     assert main(["chaos", PAPER, "--seeds", "5:5", "--out", str(tmp_path / "o")]) == 2
     assert capsys.readouterr().err.strip() == "pathsync chaos: --seeds: expected 0 <= A < B, got '5:5'"
