@@ -141,8 +141,11 @@ def run_dask(jobs: list[Job], address: str) -> Iterable[dict[str, Any]]:
     try:
         from distributed import Client, as_completed
     except ImportError:  # pragma: no cover - the optional extra
-        raise InputError_("--dask", "needs the optional dependency: pip install 'pathsync[dask]'") from None
-    client = Client(address, timeout="20s")
+        raise _option_error("--dask", "needs the optional dependency: pip install 'pathsync[dask]'") from None
+    try:
+        client = Client(address, timeout="20s")
+    except (OSError, TimeoutError) as exc:
+        raise _option_error("--dask", f"cannot reach the scheduler at {address}: {exc}") from None
     try:
         futures = client.map(run_seed, jobs, pure=False)
         for f in as_completed(futures):
@@ -151,7 +154,7 @@ def run_dask(jobs: list[Job], address: str) -> Iterable[dict[str, Any]]:
         client.close()
 
 
-def InputError_(field: str, message: str) -> InputError:
+def _option_error(field: str, message: str) -> InputError:
     from topology.fields import Problem
 
     return InputError([Problem("pathsync chaos", field, message)])
