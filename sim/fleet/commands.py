@@ -115,7 +115,8 @@ def cmd_up(args: argparse.Namespace) -> int:
     opts = FleetOptions(time_scale=args.time_scale, duration_s=args.duration, mode=args.mode, port=args.port,
                         late_s=late, compare_sim=not args.no_compare, publish_rate_hz=args.publish_rate,
                         compensate_delay=args.compensate_delay, stagger=args.stagger, secure=args.secure,
-                        live=args.live, allow_lag=args.allow_lag, **_hosts_options(args))
+                        live=args.live, allow_lag=args.allow_lag, fork_server=not args.no_fork_server,
+                        **_hosts_options(args))
     if args.live:
         try:
             host_port(args.live)
@@ -237,6 +238,9 @@ def add_up(sub) -> None:
     u.add_argument("--stagger", action="store_true",
                    help="spread the robots' ticks over the first half of each control step, so that they do "
                         "not all compute and send at the same instant")
+    u.add_argument("--no-fork-server", action="store_true",
+                   help="start each robot as its own Python process instead of forking it from one that imported "
+                        "the agent once (slower start-up, more memory per robot)")
     u.add_argument("--allow-lag", action="store_true",
                    help="exit 0 even if the run did not hold real time (metrics.json's realtime section says why)")
     u.add_argument("--secure", action="store_true",

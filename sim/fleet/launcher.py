@@ -154,6 +154,8 @@ class Launcher:
     async def _fleet(self, sup: Supervisor) -> None:
         import zenoh
 
+        if self.opts.fork_server:  # its imports run while the router and the recorder start
+            await sup.start_fork_server(self.logs / "forkserver.log")
         infra, monitor_conf = await self._start_infrastructure(sup)
         command = AgentCommand(self.sc, self.out / "scenario.toml", self.opts, self.duration_s, infra)
         with zenoh.open(monitor_conf) as session:

@@ -19,6 +19,7 @@ from pathlib import Path
 from typing import Callable
 
 from agent.lifetime import PARENT_ENV
+from sim.fleet import forkserver
 
 POLL_S = 0.05  # how often a readiness check (a port, a log line) is retried
 
@@ -42,7 +43,7 @@ def cli_command(*args: str) -> list[str]:
 class Child:
     role: str  # router | recorder | agent
     name: str
-    proc: asyncio.subprocess.Process
+    proc: asyncio.subprocess.Process | forkserver.ForkedProcess
     resumed: bool = False  # a restarted robot's process that resumes the crashed state
 
     @property
@@ -62,12 +63,24 @@ class Supervisor:
         self.children: list[Child] = []
         self.changed = asyncio.Event()  # set whenever a child is started or ends
         self._watchers: list[asyncio.Task[None]] = []
+        self.forks: forkserver.ForkServer | None = None  # robots forked by it, not started as subprocesses
+
+    async def start_fork_server(self, log: Path) -> None:
+        """From now on, agents are forked by a server that imported them once (sim.fleet.forkserver)."""
+        if forkserver.available():
+            self.forks = forkserver.ForkServer()
+            await self.forks.start(self.env, str(log))
 
     async def spawn(self, role: str, name: str, args: list[str], log: Path) -> Child:
-        env = self.env if self.env_for is None else dict(self.env, **self.env_for(role, name))
-        with open(log, "ab") as fh:
-            proc = await asyncio.create_subprocess_exec(*args, stdout=fh, stderr=fh, stdin=asyncio.subprocess.DEVNULL,
-                                                        env=env, start_new_session=True, cwd=os.getcwd())
+        extra = self.env_for(role, name) if self.env_for is not None else {}
+        proc: asyncio.subprocess.Process | forkserver.ForkedProcess | None = None
+        if self.forks is not None and role == "agent" and args[:3] == cli_command():
+            proc = await self.forks.spawn(args, str(log), extra)
+        if proc is None:
+            with open(log, "ab") as fh:
+                proc = await asyncio.create_subprocess_exec(*args, stdout=fh, stderr=fh,
+                                                            stdin=asyncio.subprocess.DEVNULL, env=dict(self.env, **extra),
+                                                            start_new_session=True, cwd=os.getcwd())
         child = Child(role, name, proc)
         self.children.append(child)
         self._watchers.append(asyncio.create_task(self._watch(child)))
@@ -110,6 +123,8 @@ class Supervisor:
     async def aclose(self, grace_s: float) -> None:
         """Stop every child still running and await every watcher."""
         await self.terminate(self.children, grace_s)
+        if self.forks is not None:
+            await self.forks.aclose(grace_s)
         await asyncio.gather(*self._watchers)
 
 
