@@ -87,8 +87,9 @@ def _set_cmdline(argv: list[str]) -> None:
     ctypes.memmove(start, raw + b"\0" * (size - len(raw)), size)
 
 
-def _robot(req: dict[str, Any], launcher: int) -> None:
-    """In the robot (the second child): become a subprocess of the launcher, then run `pathsync ARGS`."""
+def _robot(req: dict[str, Any], launcher: int, ready: int) -> None:
+    """In the robot (the second child): become a subprocess of the launcher, say so on `ready` (a
+    pipe to the server), then run `python -m MODULE ARGS` as its module's main(ARGS)."""
     code = 1
     try:
         os.setsid()
@@ -108,6 +109,8 @@ def _robot(req: dict[str, Any], launcher: int) -> None:
         signal.signal(signal.SIGINT, signal.default_int_handler)  # as in any Python process
         argv = list(req["argv"])  # [python, "-m", MODULE, *args]: what a subprocess would run
         _set_cmdline(argv)
+        os.write(ready, b".")  # set up: the server may now give our PID to the launcher
+        os.close(ready)
         module, args = argv[2], argv[3:]
         sys.argv = [module, *args]
         import importlib
@@ -137,18 +140,18 @@ def _fork(req: dict[str, Any], fd: int, launcher: int) -> dict[str, Any]:
             os.close(r)
             pid = os.fork()
             if pid == 0:
-                os.close(w)
-                _robot(req, launcher)
-            os.write(w, str(pid).encode())
+                _robot(req, launcher, w)
+            os.write(w, f"{pid}\n".encode())
         finally:
             os._exit(0)
     os.close(w)
     data = b""
-    while chunk := os.read(r, 64):
+    while chunk := os.read(r, 64):  # until both children closed the pipe: the first one's exit, the robot's "."
         data += chunk
     os.close(r)
     os.waitpid(first, 0)  # once it is reaped, the robot is the launcher's child
-    return {"pid": int(data)} if data else {"error": "the fork failed"}
+    pid = data.split(b"\n", 1)[0]
+    return {"pid": int(pid)} if pid.isdigit() else {"error": "the fork failed"}
 
 
 def serve(fd: int, preload: list[str]) -> int:

@@ -80,6 +80,7 @@ class Launcher:
         self.net_faults: tuple[kernelfaults.NetFault, ...] = ()
         self.lag: LagWatch | None = None  # sim.fleet.judge: how far each robot fell behind wall time x K
         self.latest: dict[str, dict[str, Any]] = {}  # the monitor's newest telemetry of each robot
+        self._recorder_ready: asyncio.Future[None] | None = None  # awaited before the epoch
 
     async def run(self) -> dict[str, Any]:
         if self.opts.netns:
@@ -170,6 +171,8 @@ class Launcher:
             finally:
                 self.latest = dict(monitor.drain())  # for the verdict: the newest sample of each robot
                 monitor.close()
+                if self._recorder_ready is not None and not self._recorder_ready.done():
+                    self._recorder_ready.cancel()
         await sup.terminate(sup.of("agent"), self.opts.grace_s)
         await asyncio.sleep(RECORDER_DRAIN_S)
         await sup.terminate(sup.of("recorder"), max(self.opts.grace_s, RECORDER_GRACE_S))
@@ -203,7 +206,13 @@ class Launcher:
             infra = Infrastructure([self.router_ep], {})
         recorder = await sup.spawn("recorder", "recorder", cli_command(
             "record", "--fleet", sc.fleet, "--out", str(self.out / "recording.mcap"), *rec_args), logs / "recorder.log")
-        await wait_for_log_line(logs / "recorder.log", "recorder ready", recorder, READY_TIMEOUT_S)
+        ready = wait_for_log_line(logs / "recorder.log", "recorder ready", recorder, READY_TIMEOUT_S)
+        if self.opts.fork_server and not self.opts.live:
+            # forked robots start in a fraction of the recorder's start-up: they start meanwhile, and
+            # the epoch waits for both (_start_agents)
+            self._recorder_ready = asyncio.ensure_future(ready)
+            return infra, monitor_conf
+        await ready
         if self.opts.live and self.opts.mode != "peer":  # the Foxglove live view: one more listener, like the recorder
             from sim.fleet.live import live_args
 
@@ -222,6 +231,8 @@ class Launcher:
             ended = [c.name for c in sup.of("agent") if not c.running]
             return f"robots ended before the start: {', '.join(ended[:10])}" if ended else ""
 
+        if self._recorder_ready is not None:
+            await self._recorder_ready
         await monitor.wait_alive(first, self.opts.start_timeout_s, also=sup.changed, gave_up=gave_up)
         self.epoch = command.epoch = monitor.announce_epoch()
         self.started_s = time.monotonic() - self._launched
