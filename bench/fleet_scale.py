@@ -226,13 +226,16 @@ def run_one(n: int, duration_s: float, mode: str, workdir: Path, extra: list[str
         "tick_late_ms_p50_median": sorted(v[1] for v in late.values())[len(late) // 2] if late else None,
         "s_received_fraction_min": round(min(rx_frac), 4) if rx_frac else None,
         "spread_initial": sp0, "spread_final_fleet": sp_fleet, "spread_final_sim": sp_sim, "converged": converged,
-        "agent_cpu_pct": stats(agents, 0), "agent_rss_mib": stats(agents, 1), "agent_pss_mib": stats(agents, 2),
+        "agent_cpu_pct": stats(agents, 0),
+        # all of an agent's threads, per control tick (50 per second)
+        "agent_cpu_us_per_tick": {k: round(v * 1e4 / 50.0, 1) for k, v in stats(agents, 0).items()} if agents else None,
+        "agent_rss_mib": stats(agents, 1), "agent_pss_mib": stats(agents, 2),
         "agent_threads_max": max((nthreads[p] for p, r in roles.items() if r[0] == "agent" and p in nthreads),
                                  default=None),
-        **{f"{role}_cpu_pct": round(per_role[role][0][0], 2) for role in ("router", "recorder", "launcher", "live")
-           if per_role.get(role)},
-        **{f"{role}_rss_mib": round(per_role[role][0][1], 1) for role in ("router", "recorder", "launcher", "live")
-           if per_role.get(role)},
+        **{f"{role}_cpu_pct": round(per_role[role][0][0], 2)
+           for role in ("router", "recorder", "launcher", "live", "forkserver") if per_role.get(role)},
+        **{f"{role}_rss_mib": round(per_role[role][0][1], 1)
+           for role in ("router", "recorder", "launcher", "live", "forkserver") if per_role.get(role)},
         **({"live_client_messages": client.messages, "live_client_bytes": client.bytes,
             "live_client_error": client.error or None} if client is not None else {}),
         "total_cpu_pct": round(total_cpu, 1),
@@ -283,7 +286,7 @@ def main() -> None:
     runs = {}
     print(f"machine: {machine()}; control rate 50 Hz (dt 0.02 s, time scale 1); mode {args.mode}", flush=True)
     print(f"{'N':>4} {'holds':>5} {'miss max':>9} {'late p99':>9} {'late max':>9} {'spread 0/fleet/sim':>22} "
-          f"{'agent cpu%':>10} {'rss MiB':>8} {'pss MiB':>8} {'router%':>8} {'rec%':>6} {'live%':>6} {'total%':>7} "
+          f"{'agent cpu%':>10} {'us/tick':>7} {'rss MiB':>8} {'pss MiB':>8} {'router%':>8} {'rec%':>6} {'live%':>6} {'total%':>7} "
           f"{'others%':>7} "
           f"{'start s':>7}",
           flush=True)
@@ -303,7 +306,8 @@ def main() -> None:
         a = r["agent_cpu_pct"] or {}
         print(f"{n:>4} {'yes' if r['holds_real_time'] else 'NO':>5} {100 * r['deadline_miss_fraction_max']:8.2f}% "
               f"{f(r['tick_late_ms_p99_max'])+'ms':>9} {f(r['tick_late_ms_max'])+'ms':>9} {sp:>22} "
-              f"{f(a.get('mean')):>10} {f((r['agent_rss_mib'] or {}).get('mean'), '.1f'):>8} "
+              f"{f(a.get('mean')):>10} {f((r['agent_cpu_us_per_tick'] or {}).get('mean'), '.0f'):>7} "
+              f"{f((r['agent_rss_mib'] or {}).get('mean'), '.1f'):>8} "
               f"{f((r['agent_pss_mib'] or {}).get('mean'), '.1f'):>8} {f(r.get('router_cpu_pct')):>8} "
               f"{f(r.get('recorder_cpu_pct'), '.1f'):>6} {f(r.get('live_cpu_pct'), '.1f'):>6} "
               f"{f(r['total_cpu_pct'], '.0f'):>7} {f(r['others_cpu_pct'], '.0f'):>7} "

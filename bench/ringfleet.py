@@ -101,8 +101,11 @@ def cmdline(pid: int) -> list[str]:
 
 
 def role_of(pid: int) -> tuple[str, str]:
-    """('agent', robot) / ('router', '') / ('recorder', '') / ('live', '') / ('other', ...) from the command line."""
+    """('agent', robot) / ('router', '') / ('recorder', '') / ('live', '') / ('forkserver', '') / ('other', ...)
+    from the command line."""
     args = cmdline(pid)
+    if "sim.fleet.forkserver" in args:  # the fork server of `pathsync up` (its robots show `sim.cli agent`)
+        return "forkserver", ""
     if "sim.cli" in args:
         sub = args[args.index("sim.cli") + 1] if args.index("sim.cli") + 1 < len(args) else ""
         if sub == "agent" and "--robot" in args:

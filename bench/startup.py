@@ -42,14 +42,15 @@ def import_time_s(repeat: int = 3) -> dict[str, float]:
     return {"python_bare_s": best("pass"), "agent_imports_s": best("import agent.process, sim.cli")}
 
 
-def run_one(n: int, work: Path) -> dict:
+def run_one(n: int, work: Path, extra: list[str] = ()) -> dict:
     scen = write_ring_scenario(work / f"ring{n}.toml", n, duration_s=2.0)
     trace = work / f"trace{n}"
     trace.mkdir(exist_ok=True)
     out = work / f"run{n}"
     env = dict(os.environ, PATHSYNC_TRACE_DIR=str(trace))
     t0 = time.time()
-    p = subprocess.Popen([sys.executable, "-m", "sim.cli", "up", str(scen), "--out", str(out), "--no-compare"],
+    p = subprocess.Popen([sys.executable, "-m", "sim.cli", "up", str(scen), "--out", str(out), "--no-compare",
+                          *extra],
                          cwd=REPO, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, start_new_session=True)
     try:
         log = p.communicate(timeout=180)[0].decode(errors="replace")
@@ -79,6 +80,8 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--sizes", default="4,16,64")
     ap.add_argument("--workdir")
+    ap.add_argument("--up-arg", action="append", default=[], help="extra argument for pathsync up (repeatable), "
+                    "e.g. --up-arg=--no-fork-server")
     args = ap.parse_args()
     tmp = tempfile.TemporaryDirectory(prefix="startup_") if not args.workdir else None
     work = Path(args.workdir or tmp.name)
@@ -88,7 +91,7 @@ def main() -> None:
           f"{imports['agent_imports_s']} s", flush=True)
     runs = {}
     for n in (int(x) for x in args.sizes.split(",")):
-        r = run_one(n, work)
+        r = run_one(n, work, args.up_arg)
         runs[str(n)] = r
         if "error" in r:
             print(f"N = {n:>3}: {r['error']}", flush=True)
@@ -96,7 +99,7 @@ def main() -> None:
             print(f"N = {n:>3}: every agent in its control loop {r['up_to_all_in_loop_s']:6.2f} s after pathsync up "
                   f"(tokens all up at {r['launcher_startup_s']:.2f} s of the launcher, epoch at "
                   f"{r['epoch_after_up_s']:.2f} s)", flush=True)
-    print(json.dumps({**imports, "runs": runs}))
+    print(json.dumps({**imports, "up_args": args.up_arg, "runs": runs}))
     if tmp is not None:
         tmp.cleanup()
 
