@@ -21,6 +21,13 @@ REPO = Path(__file__).resolve().parent.parent
 pytestmark = pytest.mark.skipif(not forkserver.available(), reason="needs Linux fork and pidfds")
 
 
+@pytest.fixture(autouse=True)
+def not_a_subreaper_after():
+    """ForkServer.start makes this process a child subreaper (as it does the launcher): not beyond a test."""
+    yield
+    forkserver.become_subreaper(False)
+
+
 async def _started(tmp_path: Path) -> forkserver.ForkServer:
     fs = forkserver.ForkServer()
     env = dict(os.environ, **{PARENT_ENV: str(os.getpid())})
