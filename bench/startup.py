@@ -81,7 +81,7 @@ def main() -> None:
     ap.add_argument("--sizes", default="4,16,64")
     ap.add_argument("--workdir")
     ap.add_argument("--up-arg", action="append", default=[], help="extra argument for pathsync up (repeatable), "
-                    "e.g. --up-arg=--no-fork-server")
+                    "e.g. --up-arg=--fork-server")
     args = ap.parse_args()
     tmp = tempfile.TemporaryDirectory(prefix="startup_") if not args.workdir else None
     work = Path(args.workdir or tmp.name)

@@ -115,7 +115,7 @@ def cmd_up(args: argparse.Namespace) -> int:
     opts = FleetOptions(time_scale=args.time_scale, duration_s=args.duration, mode=args.mode, port=args.port,
                         late_s=late, compare_sim=not args.no_compare, publish_rate_hz=args.publish_rate,
                         compensate_delay=args.compensate_delay, stagger=args.stagger, secure=args.secure,
-                        live=args.live, allow_lag=args.allow_lag, fork_server=not args.no_fork_server,
+                        live=args.live, allow_lag=args.allow_lag, fork_server=args.fork_server,
                         **_hosts_options(args))
     if args.live:
         try:
@@ -238,9 +238,10 @@ def add_up(sub) -> None:
     u.add_argument("--stagger", action="store_true",
                    help="spread the robots' ticks over the first half of each control step, so that they do "
                         "not all compute and send at the same instant")
-    u.add_argument("--no-fork-server", action="store_true",
-                   help="start each robot as its own Python process instead of forking it from one that imported "
-                        "the agent once (slower start-up, more memory per robot)")
+    u.add_argument("--fork-server", action="store_true",
+                   help="fork the robots from one process that imported the agent once, instead of one fresh "
+                        "Python process each (start-up 5x faster, PSS 24 -> 9 MiB per robot; but more CPU per tick "
+                        "in a 32-robot fleet, docs/benchmarks.md)")
     u.add_argument("--allow-lag", action="store_true",
                    help="exit 0 even if the run did not hold real time (metrics.json's realtime section says why)")
     u.add_argument("--secure", action="store_true",
