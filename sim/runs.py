@@ -15,7 +15,6 @@ from sim.engine.netsim import simulate_network
 from sim.results import rundir
 from sim.results.metrics import comm_metrics, scenario_metrics
 from sim.scenario import Scenario
-from topology.fields import InputError, Problem
 
 Progress = Callable[[float], None]
 
@@ -43,17 +42,12 @@ NETSIM_ENGINES = ("nodes", "compiled")
 
 def netsim_engine(sc: Scenario, engine: str | None = None) -> str:
     """The networked simulator to run: `engine` if given, else compiled wherever it can run the scenario
-    (sim.engine.netcompiled.supports), else the RobotNode reference.  Event-triggered sending
-    (comm.mode = "event") runs on the RobotNode engine only, for now: asking for compiled is an InputError."""
+    (sim.engine.netcompiled.supports), else the RobotNode reference.  Both run either sending mode
+    (comm.mode periodic or "event")."""
     if engine is not None:
         if engine not in NETSIM_ENGINES:
             raise ValueError(f"engine must be one of {', '.join(NETSIM_ENGINES)}, got {engine!r}")
-        if engine == "compiled" and sc.comm.event:
-            raise InputError([Problem(sc.source or "<scenario>", "comm.mode", 'the compiled netsim does not run '
-                                      '"event" yet (use --engine nodes)')])
         return engine
-    if sc.comm.event:
-        return "nodes"
     from sim.engine.netcompiled import supports
 
     return "compiled" if not supports(sc, sc.faults or FaultSchedule()) else "nodes"
@@ -79,9 +73,10 @@ def robot_counts(res) -> dict[str, dict[str, Any]]:
 
 def send_counts(res) -> dict[str, dict[str, Any]]:
     """Each robot's s messages sent and its histogram of inter-send intervals (ticks -> count), for
-    metrics.json's `comm`.  The compiled kernel does not count the intervals (it sends every step)."""
+    metrics.json's `comm`: from the RobotNodes, or the kernel's (counted alike)."""
     if hasattr(res, "counts"):
-        return {r: {"published": c["published"]} for r, c in res.counts.items()}
+        return {r: {"published": c["published"], "send_intervals": res.send_intervals[r]}
+                for r, c in res.counts.items()}
     return {r: {"published": n.count.published, "send_intervals": dict(sorted(n.count.send_intervals.items()))}
             for r, n in res.nodes.items()}
 

@@ -156,13 +156,15 @@ def test_comm_table_reaches_the_robots_and_round_trips(tmp_path):
     assert load_scenario(scenario_with(tmp_path, '[comm]\nmode = "event"\nmax_interval_s = 2.0\n')).comm.max_interval_s == 2.0
 
 
-def test_event_mode_runs_on_the_nodes_engine_and_compiled_refuses_it():
+def test_event_mode_runs_on_the_compiled_engine_by_default_and_both_agree(tmp_path):
     sc = load_scenario(EVENT)
-    assert netsim_engine(sc) == "nodes"
-    with pytest.raises(InputError, match=r"^.*event\.toml: comm\.mode: the compiled netsim does not run \"event\" "
-                                         r"yet \(use --engine nodes\)$"):
-        netsim_engine(sc, "compiled")
+    assert netsim_engine(sc) == "compiled" and netsim_engine(sc, "nodes") == "nodes"
     assert netsim_engine(load_scenario(PAPER)) == "compiled"
+    (a, ma), (b, mb) = (run_netsim(sc, tmp_path / e, engine=e, duration_s=3.0) for e in ("nodes", "compiled"))
+    assert ma["comm"] == mb["comm"] and ma["robots"] == mb["robots"]
+    assert ma["comm"]["messages_sent_total"] < 0.2 * 4 * 301
+    ta, tb = (np.genfromtxt(d / "timeseries.csv", delimiter=",", skip_header=1)[:, 2:] for d in (a, b))
+    assert ta.shape == tb.shape and np.nanmax(np.abs(ta - tb)) <= 1e-9
 
 
 # -- the paper's fleet in event mode ------------------------------------------------------------------
@@ -199,16 +201,14 @@ def test_fault_free_event_run_never_drops_a_neighbour(tmp_path):
     assert m["final_spread"] < 1e-4
 
 
-def test_cli_compiled_on_event_mode_is_one_line_and_exit_2(tmp_path, capsys):
+def test_cli_runs_event_mode_on_either_engine(tmp_path):
     from sim.cli import main
 
-    assert main(["netsim", str(EVENT), "--out", str(tmp_path / "x"), "--engine", "compiled"]) == 2
-    err = capsys.readouterr().err
-    assert err == f'{EVENT}: comm.mode: the compiled netsim does not run "event" yet (use --engine nodes)\n'
-    assert not (tmp_path / "x").exists()
-    # `pathsync sim` of an event-mode scenario runs the RobotNode netsim
+    assert main(["netsim", str(EVENT), "--out", str(tmp_path / "x"), "--engine", "nodes", "--duration", "1"]) == 0
+    assert json.loads((tmp_path / "x" / "meta.json").read_text())["engine"] == "nodes"
+    # `pathsync sim` of an event-mode scenario runs the networked simulator, compiled by default
     assert main(["sim", str(EVENT), "--out", str(tmp_path / "sim"), "--duration", "1"]) == 0
     meta = json.loads((tmp_path / "sim" / "meta.json").read_text())
-    assert (meta["kind"], meta["engine"]) == ("netsim", "nodes")
+    assert (meta["kind"], meta["engine"]) == ("netsim", "compiled")
     m = json.loads((tmp_path / "sim" / "metrics.json").read_text())
     assert m["comm"]["mode"] == "event" and m["comm"]["messages_sent_total"] < 4 * 101

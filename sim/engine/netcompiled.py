@@ -40,6 +40,7 @@ class CompiledResult:
     steps: int
     status: dict[str, str]
     counts: dict[str, dict[str, Any]]  # per robot: ticks, published, rx by sender, drops by reason
+    send_intervals: dict[str, dict[int, int]]  # per robot: ticks between two sends -> count (RobotNode's)
     records: tuple[np.ndarray, np.ndarray]  # the kernel's event records
     decode: Callable[[np.ndarray, np.ndarray], list[Event]]
     engine: str = "compiled"
@@ -107,6 +108,7 @@ class CompiledNetSim:
         if why:
             raise ValueError(f"the compiled netsim cannot run this scenario: {why}")
         a = schedule.agent
+        comm = sc.comm
         self.opts = options or NodeOptions(publish_every=1, telemetry_every=sc.record_every,
                                            compensate_delay=a.compensate_delay, detect_failures=a.detect_failures,
                                            stale_timeout_s=a.stale_timeout_s)
@@ -130,10 +132,11 @@ class CompiledNetSim:
                          np.array([pos[l] for l in links_of(topo.edges)], dtype=np.int64),
                          np.array([ranks[r] for r in self.robots], dtype=np.int64), lam, phi, s0,
                          np.uint64(seed_key(self.seed)), float(self.dt), RING_CAPACITY, bool(a.liveliness),
-                         bool(self.opts.detect_failures), bool(self.opts.compensate_delay),
+                         bool(self.opts.detect_failures), bool(self.opts.compensate_delay or comm.event),
                          float(self.opts.stale_timeout_s), float(sc.speed.va_hat),
                          float(S_RATE_FACTOR * sc.speed.vmax_mps), int(sc.record_every),
-                         bool(schedule.cuts or schedule.switching))
+                         bool(schedule.cuts or schedule.switching), bool(comm.event), float(comm.threshold_m),
+                         float(comm.min_interval_s), float(comm.max_interval_s))
         self.fleet = fleet_arrays(sc.path_set(), topo.adjacency, topo.degree, sc.coordination(), sc.gains,
                                   sc.speed.vmin_mps, sc.speed.vmax_mps)
         self.max_deg = int(np.diff(ptr).max()) if len(self.robots) else 0
@@ -184,7 +187,26 @@ class CompiledNetSim:
             np.array([self.robots.index(c.robot) for c in self.changes], dtype=np.int64),
             np.array([1 if c.state == "resume" else 0 for c in self.changes], dtype=np.int64))
 
-    def _state(self):
+    def _interval_columns(self, ticks: np.ndarray, steps: int) -> int:
+        """Columns of the send-interval histogram: room for the longest interval a robot can have (the
+        heartbeat, or every step, plus every tick it may spend paused), and one for anything longer."""
+        c = self.sc.comm
+        beat = int(np.ceil(c.max_interval_s / self.dt)) + 1 if c.event else 1
+        down: dict[str, int] = {}  # since when each robot has not stepped (crashed or paused)
+        gaps = dict.fromkeys(self.robots, 0)  # ticks it spent so, then stepped on with the same node
+        for ch, n in zip(self.changes, ticks.tolist()):
+            if n < 0:
+                break
+            if ch.kind in ("crash", "pause"):
+                down.setdefault(ch.robot, n)
+            elif ch.kind == "restart":  # a new node: it has sent nothing
+                down.pop(ch.robot, None)
+                gaps[ch.robot] = 0
+            elif ch.robot in down:  # unpause
+                gaps[ch.robot] += n - down.pop(ch.robot)
+        return min(beat + max(gaps.values(), default=0), steps + 1) + 2
+
+    def _state(self, hist_cols: int):
         K, N, P, G = self.K, len(self.robots), len(self.links), len(self.schedule.bursts)
         y0 = np.ascontiguousarray(self.sc.initial_state(), dtype=np.float64)
         return K.State(y0.copy(), y0, np.zeros(N, dtype=np.int64), np.zeros(N, dtype=np.bool_), np.zeros((7, N)),
@@ -193,6 +215,7 @@ class CompiledNetSim:
                        np.zeros(P, dtype=np.int64), np.zeros(P), np.zeros(P), np.zeros(P), np.ones(P, dtype=np.bool_),
                        np.full(P, np.nan), np.full(P, -1, dtype=np.int64), np.zeros(P, dtype=np.int64),
                        np.zeros(P, dtype=np.bool_), np.zeros((G, P), dtype=np.int64), np.zeros((G, P), dtype=np.bool_),
+                       np.full(N, -1, dtype=np.int64), np.zeros(N), np.zeros((N, hist_cols), dtype=np.int64),
                        np.zeros(4, dtype=np.int64))
 
     def _pool(self, cap: int, old=None):
@@ -216,7 +239,7 @@ class CompiledNetSim:
         every = sc.record_every
         n_rec = steps // every + 1
         plan = self._plan(steps)
-        st = self._state()
+        st = self._state(self._interval_columns(plan.ch_tick, steps))
         N, P = len(self.robots), len(self.links)
         pool = self._pool(max(16, 4 * self.max_deg + 4))
         ev_cap = 10 * P + 2 * N + len(self.changes) + 64
@@ -258,8 +281,12 @@ class CompiledNetSim:
             drops = {REASONS[c]: int(st.drops[i, c]) for c in range(3) if st.drops[i, c] > 0}
             counts[r] = {"ticks": int(st.ticks[i]), "published": int(st.published[i]), "rx": dict(sorted(rx.items())),
                          "drops": dict(sorted(drops.items()))}
+        hist = st.send_hist
+        if hist[:, -1].any():  # pragma: no cover - _interval_columns bounds every interval
+            raise AssertionError("a send interval beyond the histogram's columns")
+        intervals = {r: {int(k): int(hist[i, k]) for k in np.flatnonzero(hist[i])} for i, r in enumerate(self.robots)}
         return CompiledResult(ts, int(st.ints[2]), steps, {r: status_names[st.status[i]]
-                                                         for i, r in enumerate(self.robots)}, counts,
+                                                         for i, r in enumerate(self.robots)}, counts, intervals,
                               records, self._events)
 
     def _events(self, evi: np.ndarray, evf: np.ndarray) -> list[Event]:

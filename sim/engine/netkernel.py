@@ -12,7 +12,11 @@ numbers):
      per sender, each checked (future, replay, jump) as RobotNode.receive checks it;
   4. every running robot steps: drops report, Laplacian row (staleness, liveliness,
      re-admission), RK4 of the closed loop, then its s message on each directed link to a
-     neighbour: cut, lost, duplicated, delayed, held back.
+     neighbour: cut, lost, duplicated, delayed, held back.  In event mode (`Net.event`) the
+     message goes out only when `agent.comm.should_send` says so, run on the robot's last send
+     (sent_n, sent_s; none after a start or restart) as RobotNode._send_due runs it; the seq is
+     the tick either way, so a robot's seqs skip the ticks it stayed silent.  Every send counts
+     its interval in ticks since the robot's last one (send_hist, RobotNode's send_intervals).
 
 Events go to integer records (decoded into text by sim/engine/netcompiled.py, the details of
 delays and drops written here by `format_details`).  The kernel stops early, at a tick boundary,
@@ -43,6 +47,7 @@ FT.register_numba(numba)
 inline = numba.njit(inline="always", error_model="numpy")
 
 from agent.closedloop import Coordination, closed_loop  # noqa: E402
+from agent.comm import should_send  # noqa: E402  (before the first njit: its file is in the cache's digest)
 from agent.frenet import wrap_angle  # noqa: E402
 from agent.fate import (DELAY, DUPLICATE, GE_LOSS, LOSS, REORDER, delay_draw, ge_advance, ge_lost,  # noqa: E402
                         message_key, stream, uniform)
@@ -95,6 +100,10 @@ class Net(NamedTuple):
     s_rate_bound: float
     record_every: int
     watch_cuts: bool
+    event: bool  # comm.mode = "event": send by agent.comm.should_send (compensate is then on)
+    threshold_m: float
+    min_interval_s: float
+    max_interval_s: float
 
 
 class Plan(NamedTuple):
@@ -165,6 +174,9 @@ class State(NamedTuple):
     cut_now: np.ndarray
     ge_seq: np.ndarray
     ge_bad: np.ndarray
+    sent_n: np.ndarray  # the tick of each robot's last send (its seq), -1: none since it started
+    sent_s: np.ndarray  # the s it sent then
+    send_hist: np.ndarray  # (N, H): sends by ticks since the previous one; the last column: H - 1 or more
     ints: np.ndarray
 
 
@@ -290,6 +302,10 @@ def _restart(net, st, r, resume):
     st.ticks[r] = 0
     st.published[r] = 0
     st.reported_s[r] = -np.inf
+    st.sent_n[r] = -1
+    st.sent_s[r] = 0.0
+    for c in range(st.send_hist.shape[1]):
+        st.send_hist[r, c] = 0
     for c in range(3):
         st.drops[r, c] = 0
     for q in range(net.nbr_ptr[r], net.nbr_ptr[r + 1]):
@@ -459,6 +475,7 @@ def _robots(n, rk, rec, kind, slot, cx, cy, radius, direction, start_angle, lx0,
             tclosed, tlength, tturn, toffset, tcount, trow, tknots, tcoef, tpsi, tpx, tpy,
             flam, fphi, fva_hat, fvb_hat, gains, vmin, vmax,
             nbr_ptr, nbr_idx, rev, link_k, lam, phi, seed_k, dt, detect, compensate, stale_s, va_hat, watch_cuts,
+            event, threshold_m, min_interval_s, max_interval_s, sent_n, sent_s, send_hist,
             loss_w, loss_p, loss_cov, ge_w, ge_p, ge_r, ge_h, ge_k, ge_cov, dup_w, dup_p, dup_cov,
             del_w, del_d, del_j, del_dist, del_cov, ro_w, ro_p, ro_hold, ro_cov,
             y, status, has_eval, ev_last, ticks, published, reported_s, unrep, nb_has, nb_s, nb_t, nb_rx,
@@ -571,13 +588,25 @@ def _robots(n, rk, rec, kind, slot, cx, cy, radius, direction, start_angle, lx0,
         ev_last[0, i], ev_last[1, i], ev_last[2, i], ev_last[3, i] = x1, y1, psi1, vd
         ev_last[4, i], ev_last[5, i], ev_last[6, i] = F, Nn, V2
         has_eval[i] = True
-        published[i] += 1
         if outside_limits(vd, vmin, vmax):
             bad += 1
-        # SimNetwork.send of the message (seq n + 1, s, (n + 1) dt) on each directed link to a neighbour
         seq = n + 1
         s_new = y[5, i]
         tm = (n + 1) * dt
+        last = sent_n[i]
+        if event:  # RobotNode._send_due
+            t_sent = last * dt if last >= 0 else -np.inf
+            if not should_send(s_new, sent_s[i], lam[i] * va_hat, t_sent, tm, threshold_m, min_interval_s,
+                               max_interval_s):
+                continue
+        published[i] += 1  # RobotNode._send
+        if last >= 0:
+            iv = seq - last
+            hc = send_hist.shape[1] - 1
+            send_hist[i, iv if iv < hc else hc] += 1
+        sent_n[i] = seq
+        sent_s[i] = s_new
+        # SimNetwork.send of the message (seq n + 1, s, (n + 1) dt) on each directed link to a neighbour
         for p in range(nbr_ptr[i], nbr_ptr[i + 1]):
             jr = nbr_idx[p]
             if status[jr] == CRASHED:
@@ -717,6 +746,8 @@ def run_ticks(n0, n1, fl, net, pl, st, pool, evi, evf, rec, max_deg):
                            ta.coef, ta.psi, ta.px, ta.py, fl.lam, fl.phi, fl.va_hat, fl.vb_hat, fl.gains, fl.vmin,
                            fl.vmax, ptr, net.nbr_idx, net.rev, net.link_k, net.lam, net.phi, net.seed_k, net.dt,
                            net.detect, net.compensate, net.stale_s, net.va_hat, net.watch_cuts,
+                           net.event, net.threshold_m, net.min_interval_s, net.max_interval_s, st.sent_n, st.sent_s,
+                           st.send_hist,
                            pl.loss_w, pl.loss_p, pl.loss_cov, pl.ge_w, pl.ge_p, pl.ge_r, pl.ge_h, pl.ge_k, pl.ge_cov,
                            pl.dup_w, pl.dup_p, pl.dup_cov, pl.del_w, pl.del_d, pl.del_j, pl.del_dist, pl.del_cov,
                            pl.ro_w, pl.ro_p, pl.ro_hold, pl.ro_cov,
