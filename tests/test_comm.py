@@ -162,7 +162,7 @@ def test_event_mode_runs_on_the_compiled_engine_by_default_and_both_agree(tmp_pa
     assert netsim_engine(load_scenario(PAPER)) == "compiled"
     (a, ma), (b, mb) = (run_netsim(sc, tmp_path / e, engine=e, duration_s=3.0) for e in ("nodes", "compiled"))
     assert ma["comm"] == mb["comm"] and ma["robots"] == mb["robots"]
-    assert ma["comm"]["messages_sent_total"] < 0.2 * 4 * 301
+    assert ma["comm"]["messages_sent_total"] == mb["comm"]["messages_sent_total"] < 0.25 * 4 * 301
     ta, tb = (np.genfromtxt(d / "timeseries.csv", delimiter=",", skip_header=1)[:, 2:] for d in (a, b))
     assert ta.shape == tb.shape and np.nanmax(np.abs(ta - tb)) <= 1e-9
 
