@@ -23,7 +23,8 @@ NOMINAL = {"r1": 1.0, "r2": 2.0, "r3": 3.0, "r4": 4.0}
 
 
 def run_up(procs, out: Path, *extra: str, timeout_s: float = 180.0):
-    p = procs.start(pathsync("up", PAPER, "--out", str(out), "--time-scale", "10", *extra))
+    # time scale 5: at 10 the paper (1 kHz ticks per robot) misses deadlines on these shared 2 cores
+    p = procs.start(pathsync("up", PAPER, "--out", str(out), "--time-scale", "5", *extra))
     output, _ = p.communicate(timeout=timeout_s)
     return p.returncode, output.decode(errors="replace")
 

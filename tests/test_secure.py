@@ -265,7 +265,7 @@ def test_the_secure_fleet_converges_and_keeps_its_secrets_out_of_the_run(procs, 
     secrets_tmp = tmp_path / "tmp"  # the launcher's private directory lands here: we can watch it
     secrets_tmp.mkdir()
     out = tmp_path / "run"
-    p = procs.start(pathsync("up", PAPER, "--secure", "--out", str(out), "--time-scale", "10"),
+    p = procs.start(pathsync("up", PAPER, "--secure", "--out", str(out), "--time-scale", "5"),
                     env=dict(os.environ, TMPDIR=str(secrets_tmp)))
     seen: dict[str, int] = {}
     passwords: list[str] = []
