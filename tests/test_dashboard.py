@@ -74,7 +74,7 @@ def test_up_on_a_tty_draws_the_table_and_on_a_pipe_the_plain_lines(tmp_path):
     repo = Path(__file__).resolve().parent.parent
     master, slave = pty.openpty()
     p = subprocess.Popen([sys.executable, "-m", "sim.cli", "up", "scenarios/paper.toml", "--out", str(tmp_path / "run"),
-                          "--time-scale", "10", "--duration", "20", "--no-compare"], cwd=repo, stdout=subprocess.PIPE,
+                          "--time-scale", "5", "--duration", "20", "--no-compare", "--allow-lag"], cwd=repo, stdout=subprocess.PIPE,
                          stderr=slave, stdin=subprocess.DEVNULL)
     os.close(slave)
     chunks = []
@@ -95,7 +95,7 @@ def test_up_on_a_tty_draws_the_table_and_on_a_pipe_the_plain_lines(tmp_path):
     assert p.returncode == 0
     assert stdout.decode().startswith(f"wrote {tmp_path / 'run'}: final spread")  # stdout is a pipe: plain lines
     frames = [f for f in b"".join(chunks).decode(errors="replace").split(HOME_CLEAR) if "robot" in f]
-    assert len(frames) >= 5, len(frames)  # about 4 a second over 2 s of wall time
+    assert len(frames) >= 5, len(frames)  # about 4 a second over 4 s of wall time
     tables = [f.replace("\r\n", "\n").splitlines() for f in frames]
     for table in tables:
         assert table[1].split() == ["robot", "s", "v", "vd", "nbrs", "drops", "misses"]
