@@ -58,6 +58,15 @@ def use_kernel(n_robots: int, accelerate: bool | None = None) -> bool:
     return True
 
 
+def kernel_cached() -> bool:
+    """Whether the compiled kernel is installed and already compiled in the disk cache (`kernel.cached`)."""
+    try:
+        from sim.engine import kernel
+    except ImportError:  # pragma: no cover - numba is a dependency
+        return False
+    return kernel.cached()
+
+
 def simulate(sc: Scenario, *, duration_s: float | None = None, record_every: int | None = None,
              record: bool = True, progress: Callable[[float], None] | None = None,
              accelerate: bool | None = None) -> SimResult:

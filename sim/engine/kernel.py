@@ -198,6 +198,16 @@ def _advance(y, steps, dt, rec, record, ys, K, ga, gb, fleet):
     return bad
 
 
+def cached() -> bool:
+    """Whether the kernel's compiled code is in numba's disk cache, valid for today's source, so that
+    running it costs a load (under a second) rather than a compile (tens of seconds).  Reads numba's
+    cache index (its FunctionCache, not a public API): anything unexpected answers False."""
+    try:
+        return all(bool(fn._cache._cache_file._load_index()) for fn in (_stage, _advance))
+    except Exception:  # noqa: BLE001 - a changed numba internals means "do not count on the cache"
+        return False
+
+
 PARALLEL_MIN_ROBOTS = 1000  # below this a second thread gains little, and loses much on a busy machine
 
 

@@ -9,7 +9,7 @@ from typing import Any, Iterable
 
 import numpy as np
 
-from sim.engine.ideal import simulate
+from sim.engine.ideal import kernel_cached, simulate
 from sim.fleet.judge import Watched, judge_run, live_at_end, robot_windows
 from sim.results import rundir
 from sim.results.drops import write_drops
@@ -54,7 +54,9 @@ COMPARE_MAX_S = 600.0  # simulated seconds: a soak of hours is not re-simulated 
 def compare_with_sim(sc: Scenario, ts: Timeseries, duration_s: float) -> dict[str, Any]:
     """How far the fleet was from `pathsync sim` on the same scenario, at the end of the run or
     after COMPARE_MAX_S if that comes first (`t_compared_s` says which)."""
-    res = simulate(sc, duration_s=min(duration_s, COMPARE_MAX_S))
+    # the compiled kernel when it is already in the disk cache (a load: ~0.1 s for the paper's 60 s,
+    # against ~4 s on the numpy path), else the default: a first run does not wait for a compile
+    res = simulate(sc, duration_s=min(duration_s, COMPARE_MAX_S), accelerate=True if kernel_cached() else None)
     sim_ts = res.timeseries
     common = np.intersect1d(np.round(ts.t, 9), np.round(sim_ts.t, 9))
     if common.size == 0:
