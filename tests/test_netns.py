@@ -21,8 +21,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from fleetutil import pathsync, read_json
-from sim.fleet import kernelfaults
+from fleetutil import alive, pathsync, read_json
+from sim.fleet import kernelfaults, netns
 from sim.fleet.hosts import cross_host_links, round_robin
 from sim.fleet.kernelfaults import NetFault, parse_net_faults, ruleset
 from sim.fleet.netns import PREFIX, HostNet, list_namespaces, list_root_links
@@ -252,12 +252,15 @@ def test_nothing_left_after_sigkill_and_the_next_start(procs, tmp_path):
     while time.monotonic() < deadline and not (tmp_path / "run" / "logs" / "r4.log").exists():
         time.sleep(0.2)
     time.sleep(2)
+    inside = [pid for ns in ours()[0] for pid in netns.pids_in(ns)]
+    assert inside  # the hosts' routers and agents
     p.kill()
     p.wait()
-    assert len(ours()[0]) == 3  # left behind: the next start removes them
+    assert len(ours()[0]) == 3  # left behind: the next start removes them, and what runs in them
     q = _up(procs, tmp_path / "next", "--duration", "5", "--no-compare", k="10")
     q.communicate(timeout=120)
     assert ours() == ([], [], "")
+    assert [pid for pid in inside if alive(pid)] == []
 
 
 # -- the scenario's [hosts] table ------------------------------------------------------------------

@@ -19,6 +19,7 @@ from __future__ import annotations
 import os
 import re
 import shutil
+import signal
 import subprocess
 from dataclasses import dataclass
 
@@ -81,12 +82,29 @@ def owner_pid(name: str) -> int | None:
     return int(m.group(1)) if m else None
 
 
+def pids_in(ns: str) -> list[int]:
+    """The processes running in namespace ns."""
+    return [int(x) for x in run("ip", "netns", "pids", ns, check=False).split() if x.isdigit()]
+
+
+def kill_all_in(ns: str) -> None:
+    """SIGKILL every process left in ns: deleting a namespace does not stop them (a killed launcher's
+    routers and agents would run on, orphaned, in a namespace no one can name any more)."""
+    for pid in pids_in(ns):
+        try:
+            os.kill(pid, signal.SIGKILL)
+        except ProcessLookupError:
+            pass
+
+
 def remove_stale() -> list[str]:
-    """Remove every namespace and root veth of ours whose launcher is gone; the names removed."""
+    """Remove every namespace and root veth of ours whose launcher is gone, and every process still
+    running in such a namespace; the names removed."""
     gone = []
     for ns in list_namespaces():
         pid = owner_pid(ns)
         if pid is not None and pid != os.getpid() and not _launcher_alive(pid):
+            kill_all_in(ns)
             run("ip", "netns", "delete", ns, check=False)
             gone.append(ns)
     for link in list_root_links():
@@ -166,6 +184,7 @@ class HostNet:
         present = set(list_namespaces())
         for ns in reversed(self.names()):
             if ns in present:
+                kill_all_in(ns)  # none by now, unless the launcher is being torn down abnormally
                 run("ip", "netns", "delete", ns, check=False)
         self._made.clear()
 
