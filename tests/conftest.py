@@ -2,14 +2,48 @@ import sys
 from pathlib import Path
 
 import pytest
+from hypothesis import HealthCheck, settings
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
+import lanes  # noqa: E402
 from fleetutil import Procs  # noqa: E402
+
+# the numeric lane shares the CPU with the fleets (tests/lanes.py): no per-example deadline
+settings.register_profile("suite", deadline=None, suppress_health_check=[HealthCheck.too_slow])
+settings.load_profile("suite")
+
+
+def pytest_configure(config):
+    lanes.lower_priority_if_numeric_worker()
+
+
+def pytest_collection_modifyitems(config, items):
+    lanes.mark_lanes(items)
+
+
+def pytest_xdist_make_scheduler(config, log):
+    if config.getvalue("dist") == "loadgroup":
+        return lanes.make_scheduler(config, log)
+    return None
+
+
+@pytest.fixture(scope="session")
+def compiled_kernel():
+    """The ideal simulator's compiled kernel, compiled into numba's disk cache once per session (~10 s
+    cold, a load after), before the first fleet test: a fleet's launcher then compares its run with
+    the simulator through the kernel (`sim.fleet.outcome.compare_with_sim`) rather than the numpy
+    path, which costs several seconds of each fleet test."""
+    from sim.engine.ideal import kernel_cached, simulate
+    from sim.scenario import load_scenario
+
+    simulate(load_scenario(Path(__file__).resolve().parent.parent / "scenarios" / "paper.toml"),
+             duration_s=0.01, accelerate=True)
+    assert kernel_cached()
 
 
 @pytest.fixture
-def procs():
+def procs(compiled_kernel):
     p = Procs()
     try:
         yield p

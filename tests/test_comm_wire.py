@@ -88,9 +88,13 @@ def test_event_fleet_sends_on_the_wire_what_the_netsim_sends(procs, tmp_path):
     assert stale == [] and "neighbour_dropped" not in net["events"]
     assert fleet["comm"]["mode"] == "event"
     # what the robots counted (by their last telemetry, up to 0.1 s before the end) is what the outside
-    # subscriber saw, to a message or two (measured: it once missed one message of three robots)
+    # subscriber saw: at most two more on the wire (sent in that last 0.1 s), and a few fewer at most,
+    # as s is put with congestion control DROP and a loaded machine's router drops some on the way to
+    # a slow subscriber (measured: one message of three robots on a quiet machine; 5 of r2's 168 with
+    # the suite's numeric lane beside the fleet)
     for r in sc.robot_ids:
-        assert abs(fleet["comm"]["messages_sent"][r] - on_wire[r]) <= 2, (r, fleet["comm"], on_wire)
+        counted = fleet["comm"]["messages_sent"][r]
+        assert -max(2, 0.04 * counted) <= on_wire[r] - counted <= 2, (r, fleet["comm"], on_wire)
         iv = fleet["comm"]["send_intervals"][r]
         assert 0.02 <= iv["send_interval_mean_s"] <= 0.25 and iv["send_interval_p99_s"] == 0.25, (r, iv)
     # the fleet converges like the netsim: settling time to 1e-2 within 10 %, final speeds, the gammas

@@ -7,7 +7,7 @@ from pathlib import Path
 import pytest
 
 import sim.fleet.outcome as launcher
-from sim.engine.ideal import simulate
+from sim.engine.ideal import kernel_cached, simulate
 from sim.scenario import load_scenario
 
 PAPER = Path(__file__).resolve().parents[1] / "scenarios" / "paper.toml"
@@ -15,7 +15,8 @@ PAPER = Path(__file__).resolve().parents[1] / "scenarios" / "paper.toml"
 
 def test_a_run_compared_with_itself_differs_by_nothing_and_long_runs_are_compared_up_to_the_cap(monkeypatch):
     sc = load_scenario(PAPER)
-    ts = simulate(sc, duration_s=4.0).timeseries
+    # the engine compare_with_sim takes (the kernel when it is cached): the same engine differs by nothing
+    ts = simulate(sc, duration_s=4.0, accelerate=True if kernel_cached() else None).timeseries
     full = launcher.compare_with_sim(sc, ts, 4.0)
     assert full["t_compared_s"] == pytest.approx(4.0)
     assert full["max_abs_gamma_diff"] == 0.0 and full["max_abs_speed_diff_mps"] == 0.0

@@ -28,7 +28,7 @@ from sim.scenario import load_scenario
 from sim.results.timeseries import Timeseries
 
 CRASH = REPO / "scenarios" / "faults" / "crash.toml"
-K = "10"
+K = "5"  # as the other fleet tests: at 10 (1 ms ticks) this machine misses deadlines under load
 
 
 def service_commands(sc_path: Path, port: int, scenario_file: Path, runs: Path) -> dict[str, list[str]]:
@@ -108,7 +108,7 @@ def test_compose_services_run_the_crash_fleet_and_write_the_run_directory(procs,
                  "epoch.json", "node_faults.jsonl"):
         assert (run_dir / name).is_file(), name
     meta = read_json(run_dir / "meta.json")
-    assert meta["kind"] == "compose" and meta["time_scale"] == 10.0 and meta["recording"]["truncated"] is False
+    assert meta["kind"] == "compose" and meta["time_scale"] == float(K) and meta["recording"]["truncated"] is False
     assert meta["epoch_unix"] == read_json(run_dir / "epoch.json")["epoch_unix"]
     [crash] = meta["faults"]["node_faults"]
     assert crash[1:3] == ["crash", "r2"] and crash[0] == pytest.approx(20.0, abs=0.5)

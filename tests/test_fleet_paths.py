@@ -42,7 +42,7 @@ def test_racetrack_fleet_converges_like_the_simulator(procs, tmp_path):
     ts = rec.timeseries(ids)
     k = int(np.argmin(np.abs(ts.t - T_S)))
     assert abs(ts.t[k] - T_S) < 1e-6
-    sim = simulate(sc, duration_s=T_S).timeseries
+    sim = simulate(sc, duration_s=T_S, accelerate=True).timeseries  # compiled (procs' fixture): 1 s, not 11
     ks = int(np.argmin(np.abs(sim.t - T_S)))
     # converged: spread and path errors small, every speed at va_hat = 2 m/s, as in the simulator
     assert spread(ts)[k] < 1e-2 and spread(sim)[ks] < 1e-6
