@@ -80,7 +80,7 @@ def _start_and_wait_running(procs, out: Path, duration: str = "600"):
     while time.monotonic() < deadline:
         kids = children_of(p.pid)
         logs = {f.name for f in (out / "logs").glob("*.log")} if (out / "logs").exists() else set()
-        if len(kids) >= 6 and logs >= {"r1.log", "r2.log", "r3.log", "r4.log"}:
+        if len(kids) >= 7 and logs >= {"r1.log", "r2.log", "r3.log", "r4.log"}:
             time.sleep(3.0)  # agents are in their control loops
             return p, children_of(p.pid)
         time.sleep(0.2)
@@ -91,7 +91,7 @@ def _start_and_wait_running(procs, out: Path, duration: str = "600"):
 def test_interrupt_stops_every_process_and_writes_the_run(procs, tmp_path, sig):
     out = tmp_path / "run"
     p, kids = _start_and_wait_running(procs, out)
-    assert len(kids) == 6  # router, recorder, 4 agents
+    assert len(kids) == 7  # router, recorder, the fork server (sim.fleet.forkserver), 4 agents
     p.send_signal(sig)
     p.wait(timeout=60)
     assert p.returncode == 130

@@ -280,9 +280,9 @@ def test_the_secure_fleet_converges_and_keeps_its_secrets_out_of_the_run(procs, 
                 passwords = [line.split(":", 1)[1] for line in (d / "users.txt").read_text().splitlines()]
             except FileNotFoundError:
                 pass
-        if passwords and len(cmdlines) < 6:
+        if passwords and len(cmdlines) < 7:
             kids = children_of(p.pid)
-            if len(kids) == 6:
+            if len(kids) == 7:  # router, recorder, the fork server, 4 agents
                 try:
                     cmdlines = [Path(f"/proc/{k}/cmdline").read_bytes() for k in kids]
                 except OSError:
@@ -304,7 +304,7 @@ def test_the_secure_fleet_converges_and_keeps_its_secrets_out_of_the_run(procs, 
     assert len(passwords) == 6, seen
     assert seen["."] == 0o700 and set(seen.values()) <= {0o700, 0o600} and "users.txt" in seen, seen
     assert list(secrets_tmp.iterdir()) == []
-    assert len(cmdlines) == 6  # router, recorder and 4 agents, seen running
+    assert len(cmdlines) == 7  # router, recorder, the fork server and 4 agents, seen running
     assert not any(pw.encode() in c for pw in passwords for c in cmdlines)
     meta = read_json(out / "meta.json")
     assert meta["secure"]["tls"] is True and meta["router_endpoint"].startswith("tls/127.0.0.1:")

@@ -238,10 +238,10 @@ def add_up(sub) -> None:
     u.add_argument("--stagger", action="store_true",
                    help="spread the robots' ticks over the first half of each control step, so that they do "
                         "not all compute and send at the same instant")
-    u.add_argument("--fork-server", action="store_true",
-                   help="fork the robots from one process that imported the agent once, instead of one fresh "
-                        "Python process each (start-up 5x faster, PSS 24 -> 9 MiB per robot; but more CPU per tick "
-                        "in a 32-robot fleet, docs/benchmarks.md)")
+    u.add_argument("--fork-server", action=argparse.BooleanOptionalAction, default=True,
+                   help="fork the robots from one process that imported the agent once (the default: start-up 5x "
+                        "faster, PSS 24 -> 9 MiB per robot, CPU per tick no higher, docs/benchmarks.md); "
+                        "--no-fork-server: one fresh Python process each")
     u.add_argument("--allow-lag", action="store_true",
                    help="exit 0 even if the run did not hold real time (metrics.json's realtime section says why)")
     u.add_argument("--secure", action="store_true",

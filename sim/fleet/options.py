@@ -30,7 +30,7 @@ class FleetOptions:
     transport: str = "tcp"  # across hosts: the agents' and the router mesh's links (tcp | udp)
     live: str | None = None  # HOST:PORT of the Foxglove live view (sim.fleet.live), or None for none
     allow_lag: bool = False  # a run that did not hold real time (sim.fleet.judge) still exits 0
-    fork_server: bool = False  # robots forked from one process that imported them (sim.fleet.forkserver)
+    fork_server: bool = True  # robots forked from one process that imported them (sim.fleet.forkserver)
 
 
 @dataclass
