@@ -91,3 +91,42 @@ def test_no_fork_server_when_it_cannot_start(tmp_path, monkeypatch):
         await fs.aclose(5.0)
 
     asyncio.run(main())
+
+
+def test_a_preloaded_scenario_is_read_once_and_again_when_the_file_changes(tmp_path):
+    from sim.scenario.load import _PRELOADED, load_scenario, preload_scenario
+    from topology.fields import InputError
+
+    path = tmp_path / "paper.toml"
+    text = (REPO / "scenarios/paper.toml").read_text()
+    (tmp_path / "topologies").symlink_to(REPO / "scenarios/topologies")  # the paper's topology file, relative to it
+    path.write_text(text)
+    try:
+        assert load_scenario(path) is not load_scenario(path)  # not preloaded: read each time
+        assert preload_scenario(path)
+        first = load_scenario(path)
+        assert load_scenario(str(path)) is first and first.duration_s == load_scenario(REPO / "scenarios/paper.toml").duration_s
+        path.write_text(text.replace("duration_s = ", "duration_s = 1", 1))  # another size and mtime: read again
+        again = load_scenario(path)
+        assert again is not first and again.duration_s != first.duration_s
+        path.write_text("robots = 3\n")
+        assert not preload_scenario(path)  # invalid: load_scenario says why
+        with pytest.raises(InputError):
+            load_scenario(path)
+        assert not preload_scenario(tmp_path / "missing.toml")
+    finally:
+        _PRELOADED.clear()
+
+
+def test_a_forked_robot_of_a_missing_scenario_says_so(tmp_path):
+    async def main() -> None:
+        fs = await _started(tmp_path)
+        try:
+            robot = await fs.spawn(cli_command("agent", str(tmp_path / "missing.toml"), "--robot", "r1"),
+                                   str(tmp_path / "r1.log"), {})
+            assert robot is not None and await asyncio.wait_for(robot.wait(), 30) == 2
+            assert "missing.toml" in (tmp_path / "r1.log").read_text()
+        finally:
+            await fs.aclose(5.0)
+
+    asyncio.run(main())

@@ -19,6 +19,8 @@ Zenoh's runtime must not exist before a fork (its threads would not survive it):
 opens a session, and refuses to fork once it has more than one thread.  What a fork shares with the
 server (the modules' code and objects, about 20 MiB) is shared by every robot until written, which is
 what lowers their PSS; and 64 robots start without 64 interpreters importing 300 modules each.
+The server also reads each robot's scenario file before it forks the first robot of it, so that the
+robots share that too, instead of each parsing it again (sim.scenario.load.preload_scenario).
 """
 
 from __future__ import annotations
@@ -129,7 +131,17 @@ def _robot(req: dict[str, Any], launcher: int, ready: int) -> None:
             os._exit(code)
 
 
+def _warm(argv: list[str]) -> None:
+    """Before forking a robot of `python -m sim.cli agent SCENARIO ...`: read its scenario here, once for
+    every robot of it (sim.scenario.load.preload_scenario), rather than in each robot."""
+    if argv[2:4] == ["sim.cli", "agent"] and len(argv) > 4:
+        from sim.scenario.load import preload_scenario
+
+        preload_scenario(argv[4])
+
+
 def _fork(req: dict[str, Any], fd: int, launcher: int) -> dict[str, Any]:
+    _warm(list(req["argv"]))
     if _threads() > 1:
         return {"error": f"the fork server has {_threads()} threads: it cannot fork safely"}
     r, w = os.pipe()

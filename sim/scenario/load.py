@@ -236,9 +236,45 @@ def lane_speed_range(path: Any) -> tuple[float, float]:
     return lane_scale_range(path)
 
 
+# scenarios read ahead by `preload_scenario` (the fork server, before it forks the robots of one
+# scenario): file identity -> the Scenario read from it
+_PRELOADED: dict[tuple[str, int, int, int, int], Scenario] = {}
+
+
+def _file_key(name: str) -> tuple[str, int, int, int, int]:
+    st = os.stat(name)
+    return os.path.abspath(name), st.st_dev, st.st_ino, st.st_size, st.st_mtime_ns
+
+
+def preload_scenario(path: str | os.PathLike[str]) -> bool:
+    """Read a scenario now, so that `load_scenario` of the same unchanged file (same inode, size and
+    mtime) in this process or in a fork of it returns it without reading it again.  The fork server
+    does it once per scenario, instead of once per robot (15 ms each at 64 robots).  False if the file
+    cannot be read or is invalid: `load_scenario` will then say why."""
+    name = os.fspath(path)
+    try:
+        key = _file_key(name)
+        if key not in _PRELOADED:
+            _PRELOADED[key] = _read_scenario(name)
+        return True
+    except (OSError, InputError):
+        return False
+
+
 def load_scenario(path: str | os.PathLike[str]) -> Scenario:
     """Read and validate a scenario file; raises InputError naming the file and the field."""
     name = os.fspath(path)
+    if _PRELOADED:
+        try:
+            hit = _PRELOADED.get(_file_key(name))
+        except OSError:
+            hit = None
+        if hit is not None:
+            return hit
+    return _read_scenario(name)
+
+
+def _read_scenario(name: str) -> Scenario:
     errors = Errors(name)
     data = read_toml(name)
     sc = parse_scenario(data, name, FsPath(name).parent, errors, default_name=FsPath(name).stem)
