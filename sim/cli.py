@@ -179,9 +179,27 @@ def build_parser(*, subsystems: bool = True) -> argparse.ArgumentParser:
     return p
 
 
+_lean_parser: argparse.ArgumentParser | None = None
+
+
+def lean_parser() -> argparse.ArgumentParser:
+    """The parser without the subsystems' subcommands, built once per process (8 ms of a robot's start)."""
+    global _lean_parser
+    if _lean_parser is None:
+        _lean_parser = build_parser(subsystems=False)
+    return _lean_parser
+
+
+def before_fork() -> None:
+    """Called by the fork server (sim.fleet.forkserver) once it has imported this module: the robots it
+    forks then share one parser instead of each building its own."""
+    lean_parser()
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     first = (sys.argv[1:] if argv is None else list(argv))[:1]
-    args = build_parser(subsystems=first[0] not in LEAN_COMMANDS if first else True).parse_args(argv)
+    parser = lean_parser() if first and first[0] in LEAN_COMMANDS else build_parser()
+    args = parser.parse_args(argv)
     try:
         return int(args.func(args) or 0)
     except InputError as exc:

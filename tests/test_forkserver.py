@@ -130,3 +130,16 @@ def test_a_forked_robot_of_a_missing_scenario_says_so(tmp_path):
             await fs.aclose(5.0)
 
     asyncio.run(main())
+
+
+def test_the_lean_parser_is_built_once_and_parses_each_robot_on_its_own():
+    import sim.cli
+
+    sim.cli.before_fork()  # what the fork server calls before it forks the robots
+    p = sim.cli.lean_parser()
+    assert sim.cli.lean_parser() is p
+    a = p.parse_args(["agent", "x.toml", "--robot", "r1", "--connect", "tcp/127.0.0.1:1"])
+    b = p.parse_args(["agent", "y.toml", "--robot", "r2"])
+    assert (a.scenario, a.robot, a.connect) == ("x.toml", "r1", ["tcp/127.0.0.1:1"])
+    assert (b.scenario, b.robot, b.connect) == ("y.toml", "r2", None)
+    assert a.func is b.func

@@ -71,6 +71,10 @@ def _preload(modules: list[str]) -> None:
 
     for name in modules:
         importlib.import_module(name)
+    for name in modules:  # what a module can prepare for every robot at once (sim.cli: its parser)
+        hook = getattr(sys.modules[name], "before_fork", None)
+        if callable(hook):
+            hook()
     gc.collect()
     gc.freeze()
 
