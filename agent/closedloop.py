@@ -96,6 +96,18 @@ def closed_loop(Xq, Yq, psiB, v, r, s, f: Frame, gains: Gains, coord: Coordinati
                 x1, y1, psi1, gamma, u, vd, F, pf.N, pf.sdot, pf.V2)
 
 
+def rates_one(y: tuple[float, ...], path: PathOf, gains: Gains, coord: Coordination, degree: float,
+              neighbour_sum: float) -> Laws:
+    """The closed loop of one robot at state y (the 6 floats [X, Y, psiB, v, r, s]): `evaluate` without
+    numpy arrays; Laws' first six fields are y's rates."""
+    return closed_loop(*y, path.frame(y[S]), gains, coord, degree, neighbour_sum)
+
+
+def evaluation_of(q: Laws) -> Evaluation:
+    """The Evaluation (deriv as an array) of one robot's Laws, as `evaluate` returns it."""
+    return Evaluation(xp.stack(q[:6]), *q[6:])
+
+
 def evaluate(state: np.ndarray, paths: PathSet | PathOf, gains: Gains, coord: Coordination,
              degree: np.ndarray, neighbour_sum: np.ndarray) -> Evaluation:
     """The closed-loop vector field at `state` (6 rows; one column per robot, or a 1-D state for one robot).

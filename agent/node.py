@@ -29,13 +29,13 @@ from typing import Callable
 import msgpack
 import numpy as np
 
-from agent.closedloop import S, Coordination, Evaluation, evaluate
+from agent.closedloop import S, Coordination, Evaluation, Laws, evaluation_of, rates_one
 from agent.comm import should_send
 from agent.config import RobotConfig
 from agent.messages import Drop, SMessage, decode_s
 from agent.record import RECORD_COLUMNS, record_values
 from agent.paths import PathOf
-from agent.rk4 import rk4_step
+from agent.rk4 import rk4_step_floats
 from agent.speed import outside_limits
 
 S_RATE_FACTOR = 4.0  # |s-dot| = |k1 x1 + v cos psi1| can exceed vmax in the transient
@@ -228,11 +228,15 @@ class RobotNode:
         self.degree = degree
         deg_f = float(degree)
 
-        def rhs(y: np.ndarray) -> tuple[np.ndarray, Evaluation]:
-            ev = evaluate(y, self.path, self.cfg.gains, self.coord, deg_f, nsum)
-            return ev.deriv, ev
+        path, gains, coord = self.path, self.cfg.gains, self.coord
 
-        y_next, ev = rk4_step(rhs, self.state, dt)
+        def rhs(y: tuple[float, ...]) -> tuple[tuple[float, ...], Laws]:
+            q = rates_one(y, path, gains, coord, deg_f, nsum)
+            return q[:6], q
+
+        # on floats: the same bits as agent.closedloop.evaluate and agent.rk4.rk4_step on the state array
+        y_tuple, q1 = rk4_step_floats(rhs, tuple(self.state.tolist()), dt)
+        y_next, ev = np.array(y_tuple), evaluation_of(q1)
         self.count.ticks += 1
         if outside_limits(ev.vd, self.cfg.speed.vmin_mps, self.cfg.speed.vmax_mps):
             self.count.vd_out_of_range += 1

@@ -243,3 +243,29 @@ def test_yaw_rate_error_obeys_eq8_in_paper_scenario():
         assert np.max(err[t[2:-2] > 2.0]) < 2e-7
         assert np.abs(e[t > 2.0]).max() > 1e-3  # the law still has something to check there
     assert ps.n == 4
+
+
+@pytest.mark.parametrize("name", ["paper", "figure8", "offset_convoy", "racetrack", "rosette8"])
+def test_a_robot_tick_on_floats_is_bit_identical_to_the_array_step(name):
+    """RobotNode.step integrates one robot on tuples of floats (agent.rk4.rk4_step_floats, rates_one):
+    the same bits as rk4_step over `evaluate` on its state array, state and evaluation alike."""
+    from agent.messages import SMessage
+    from agent.node import RobotNode
+
+    sc = load_scenario(f"scenarios/{name}.toml")
+    for rid in sc.robot_ids[:2]:
+        node = RobotNode(sc.robot_config(rid), lambda b: None, lambda b: None)
+        for j in sc.topology.neighbours(rid):
+            node.receive(j, SMessage(j, 1, sc.robot(j).initial.s0, 0.0).encode(), 0.0)
+        for n in range(200):
+            y0 = node.state.copy()
+            deg, nsum = node.neighbour_information(n * sc.dt_s)
+
+            def rhs(y):
+                ev = evaluate(y, node.path, node.cfg.gains, node.coord, float(deg), nsum)
+                return ev.deriv, ev
+
+            ref, ev_ref = rk4_step(rhs, y0, sc.dt_s)
+            ev = node.step(n)
+            assert np.array_equal(node.state, ref), (rid, n, node.state - ref)
+            assert all(np.array_equal(a, b) for a, b in zip(ev, ev_ref)), (rid, n)
