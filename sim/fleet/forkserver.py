@@ -141,7 +141,10 @@ def _warm(argv: list[str]) -> None:
     if argv[2:4] == ["sim.cli", "agent"] and len(argv) > 4:
         from sim.scenario.load import preload_scenario
 
-        preload_scenario(argv[4])
+        try:
+            preload_scenario(argv[4])
+        except Exception:  # whatever is wrong with it, the robot will say (and its fork must not fail)
+            pass
 
 
 def _fork(req: dict[str, Any], fd: int, launcher: int) -> dict[str, Any]:
