@@ -8,12 +8,15 @@ with 20 % Bernoulli loss and a delay of 50 ms with uniform jitter of +-10 ms, fo
 simulated seconds at dt = 0.01 s.  Both engines run it: the RobotNode netsim
 (sim/engine/netsim.py, one Python object per robot and per message) and the compiled one
 (sim/engine/netcompiled.py); sizes in --compiled-only run the compiled engine alone.  The
-figure is N * steps / wall time of the whole simulation (setting up its arrays and decoding
-the events to text included; the run directory not written), best of --repeat; a warm-up run
-of 0.05 s first keeps numba's compile (or cache load) out of it.  The compiled engine's time
-is split, in microseconds per robot-step, into the kernel (netkernel.run_ticks), the decoding
-of its events and the setup (the rest: arrays in and out); the process's CPU time is printed
-next to the wall time, as the machine is shared.  Prints one line
+figure is N * steps / wall time of the whole simulation, setting up its arrays and turning the
+events into text included: for the compiled engine, the bytes of its run directory's events.csv
+(`CompiledResult.events_csv`, what `pathsync netsim` writes), for the RobotNode one its list of
+events (the file itself is written by neither), best of --repeat; a warm-up run of 0.05 s first
+keeps numba's compile (or cache load) out of it.  The compiled engine's time is split, in
+microseconds per robot-step, into the kernel (netkernel.run_ticks), the decoding of its events
+(producing events.csv's bytes) and the setup (the rest: arrays in and out); the process's CPU
+time (both cores' when the kernel runs on both) is printed next to the wall time, as the machine
+is shared.  Prints one line
 per size and ends with one JSON line {"N": {"compiled": robot_steps_per_s, "nodes": ...}}.
 
 On a shared machine, run it alone (under the heavy-run lock, `flock`).
@@ -89,9 +92,9 @@ def run_compiled(sc) -> Timing:
     sim.K = kernel = _TimedKernel(netkernel)
     res = sim.run()
     t1 = time.perf_counter()
-    n_events = len(res.events)  # decoded here, inside the timed span
-    t2 = time.perf_counter()
-    return Timing(t2 - t0, time.process_time() - c0, kernel.elapsed_s, t2 - t1, n_events)
+    data = res.events_csv()  # events.csv's bytes, produced here, inside the timed span
+    t2, c2 = time.perf_counter(), time.process_time()
+    return Timing(t2 - t0, c2 - c0, kernel.elapsed_s, t2 - t1, data.count(b"\n") - 1)
 
 
 def run_nodes(sc) -> Timing:

@@ -95,10 +95,15 @@ def run_netsim(sc: Scenario, out: str | os.PathLike[str], *, seed: int | None = 
     rundir.write_scenario(d, sc)
     res = simulate_network_with(sc, engine, progress=progress)
     rundir.write_timeseries(d, res.timeseries)
-    rundir.write_events(d, res.events)
+    if hasattr(res, "events_csv"):  # the compiled netsim: the file and the counts from its records
+        rundir.write_events_csv(d, res.events_csv())
+        kinds = res.event_counts()
+    else:
+        rundir.write_events(d, res.events)
+        kinds = dict(sorted(Counter(e[1] for e in res.events).items()))
     metrics = scenario_metrics(sc, res.timeseries, res.vd_out_of_range)
     metrics["kind"] = "netsim"
-    metrics["events"] = dict(sorted(Counter(e[1] for e in res.events).items()))
+    metrics["events"] = kinds
     metrics["final_status"] = res.status
     # what each robot counted, as a fleet run's metrics.json has it (from the robots' telemetry)
     metrics["robots"] = robot_counts(res)

@@ -201,10 +201,10 @@ def _advance(y, steps, dt, rec, record, ys, K, ga, gb, fleet):
 PARALLEL_MIN_ROBOTS = 1000  # below this a second thread gains little, and loses much on a busy machine
 
 
-def threads_for(n_robots: int) -> int:
-    """Threads the kernel uses for a fleet of n_robots: one for small fleets, else $PATHSYNC_JIT_THREADS
-    (a sweep's worker processes set 1), else numba's default (every core)."""
-    if n_robots < PARALLEL_MIN_ROBOTS:
+def threads_for(n_robots: int, min_robots: int = PARALLEL_MIN_ROBOTS) -> int:
+    """Threads a kernel uses for a fleet of n_robots: one for fleets under min_robots, else
+    $PATHSYNC_JIT_THREADS (a sweep's worker processes set 1), else numba's default (every core)."""
+    if n_robots < min_robots:
         return 1
     env = os.environ.get("PATHSYNC_JIT_THREADS", "")
     default = numba.config.NUMBA_NUM_THREADS

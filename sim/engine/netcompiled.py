@@ -11,7 +11,10 @@ what each robot counted comes as `counts` (the reference keeps its RobotNode obj
 
 from __future__ import annotations
 
+import csv
 import gc
+import io
+import time
 from dataclasses import dataclass
 from itertools import compress, repeat
 from typing import Any, Callable
@@ -23,13 +26,20 @@ from agent.faults import DISTRIBUTIONS, FaultSchedule, link_key, link_name, link
 from agent.node import DROP_REPORT_S, FUTURE_TOLERANCE_S, S_MARGIN_M, S_RATE_FACTOR, NodeOptions
 from agent.transport import RING_CAPACITY
 from sim.engine.network import Event
+from sim.results.rundir import EVENT_COLUMNS
 from sim.results.timeseries import COLUMNS, Timeseries
 from sim.scenario import Scenario
 
 REASONS = ("future", "jump", "replay")  # agent.messages.Drop values, netkernel's R_* order
 WHY = ("not alive", "nothing since it was lost")
 CHANGE_KINDS = {"crash": 0, "restart": 1, "pause": 2, "unpause": 3}
+KIND_NAMES = ("cut", "uncut", "crash", "restart", "pause", "unpause", "overflow", "messages_dropped", "",
+              "neighbour_dropped", "neighbour_readmitted", "drop", "duplicate", "reorder", "delay")  # netkernel's E_*
+CSV_SPECIAL = frozenset(',"\r\n')  # a field with one of these is quoted by the csv module
+FILE_ENCODING = io.TextIOWrapper(io.BytesIO()).encoding  # what open(path, "w") encodes with
 CHUNK_TICKS = 1000  # ticks per kernel call (progress is reported between calls)
+PROBE_TICKS = 25  # ticks per kernel call while timing one thread against all (_Modes)
+REPROBE_CHUNKS = 10
 EVENT_ROWS_MAX = 1 << 20  # the event buffer grows (doubling) up to this many records, then is set aside in chunks
 
 
@@ -43,8 +53,19 @@ class CompiledResult:
     send_intervals: dict[str, dict[int, int]]  # per robot: ticks between two sends -> count (RobotNode's)
     records: tuple[np.ndarray, np.ndarray]  # the kernel's event records
     decode: Callable[[np.ndarray, np.ndarray], list[Event]]
+    to_csv: Callable[[np.ndarray, np.ndarray], bytes]
     engine: str = "compiled"
     _events: list[Event] | None = None
+
+    def events_csv(self) -> bytes:
+        """events.csv's content, byte for byte as rundir.write_events writes `events`, straight from the
+        records (the common kinds formatted by the kernel's `format_csv`: no Python object per event)."""
+        return self.to_csv(*self.records)
+
+    def event_counts(self) -> dict[str, int]:
+        """How many events of each kind `events` holds, from the records."""
+        counts = np.bincount(self.records[0][:, 1], minlength=len(KIND_NAMES))
+        return {k: int(c) for k, c in sorted(zip(KIND_NAMES, counts.tolist())) if k and c}
 
     @property
     def events(self) -> list[Event]:
@@ -54,6 +75,22 @@ class CompiledResult:
         if self._events is None:
             self._events = self.decode(*self.records)
         return self._events
+
+
+def _packed(texts) -> tuple[np.ndarray, np.ndarray]:
+    """texts as one ASCII byte array (unencodable characters replaced: such texts are never used) and
+    the offset of each."""
+    coded = [t.encode("ascii", "replace") for t in texts]
+    ptr = np.concatenate([[0], np.cumsum([len(c) for c in coded])]).astype(np.int64)
+    return np.frombuffer(b"".join(coded) or b" ", dtype=np.uint8), ptr
+
+
+def _csv_lines(rows) -> bytes:
+    """rows as rundir.write_events writes them (csv.writer, "\n" after each line), in the encoding
+    open() gives that file."""
+    buf = io.StringIO(newline="")
+    csv.writer(buf, lineterminator="\n").writerows(rows)
+    return buf.getvalue().encode(FILE_ENCODING)
 
 
 def supports(sc: Scenario, schedule: FaultSchedule, options: NodeOptions | None = None) -> str:
@@ -88,6 +125,41 @@ def _change_ticks(changes, steps: int, dt: float) -> np.ndarray:
     return out
 
 
+class _Modes:
+    """Which way the kernel runs its RK4 phase, chunk by chunk: on one thread (False) or on all (True).
+    Both give the same floats, robot for robot; which is faster depends on the machine's load (on a
+    busy machine a parallel tick waits for a thread that has no core, and can be many times slower).
+    With `probe`, the first PROBE_TICKS-tick chunks alternate the two ways, the faster one then runs
+    CHUNK_TICKS at a time, and the other is timed again every REPROBE_CHUNKS chunks."""
+
+    def __init__(self, par: bool, probe: bool) -> None:
+        self.par, self.probe = par, probe and par
+        self.best: dict[bool, float] = {}  # seconds per tick, the latest of each way
+        self.left = [False, True, False, True] if self.probe else []
+        self.chunks = 0
+
+    def next(self) -> tuple[bool, int]:
+        if self.left:
+            return self.left[0], PROBE_TICKS
+        if not self.probe:
+            return self.par, CHUNK_TICKS
+        self.chunks += 1
+        fast = self.best[True] < self.best[False]
+        if self.chunks % REPROBE_CHUNKS == 0:
+            return not fast, PROBE_TICKS
+        return fast, CHUNK_TICKS
+
+    def took(self, mode: bool, ticks: int, wall_s: float) -> None:
+        if ticks <= 0:
+            return
+        per = wall_s / ticks
+        if self.left:
+            self.left.pop(0)
+            self.best[mode] = min(per, self.best.get(mode, per))
+        else:
+            self.best[mode] = per
+
+
 def _grown(a: np.ndarray, used: int, rows: int) -> np.ndarray:
     """a's first `used` rows in a buffer of `rows` (the rest uninitialised: the kernel writes before it reads)."""
     out = np.empty((rows,) + a.shape[1:], dtype=a.dtype)
@@ -102,6 +174,7 @@ class CompiledNetSim:
         from sim.engine.kernel import fleet_arrays
 
         self.K = K
+        self.parallel: bool | None = None  # the RK4 phase on all threads (True), one (False), or whichever is faster
         self.sc, self.schedule = sc, schedule
         self.seed = sc.seed if seed is None else seed
         why = supports(sc, schedule, options)
@@ -148,6 +221,12 @@ class CompiledNetSim:
         self._prefix = np.frombuffer(b"".join(coded) or b" ", dtype=np.uint8) if lines else None
         self._prefix_ptr = np.concatenate([[0], np.cumsum([len(p) for p in coded])]).astype(np.int64)
         self._prefix_max = max((len(p) for p in coded), default=0)
+        texts = [*self.robots, *self._seq_prefix]  # what format_csv writes as it is: ASCII, never quoted
+        self._csv_ok = self._prefix is not None and all(t.isascii() and not CSV_SPECIAL & set(t) for t in texts)
+        self._names, self._names_ptr = _packed(self.robots)
+        self._kinds, self._kinds_ptr = _packed(KIND_NAMES)
+        self._reasons, self._reasons_ptr = _packed(REASONS)
+        self._names_max = max((len(r) for r in self.robots), default=0)
         self._kind_names = np.full(K.E_DELAY + 1, "", dtype=object)
         self._kind_names[[K.E_DELAY, K.E_DROP]] = ["delay", "drop"]
         for name, mine, theirs in (("FUTURE_TOLERANCE_S", K.FUTURE_TOLERANCE_S, FUTURE_TOLERANCE_S),
@@ -231,26 +310,20 @@ class CompiledNetSim:
             new.n[:] = old.n
         return new
 
-    def run(self, duration_s: float | None = None, *,
-            progress: Callable[[float], None] | None = None) -> CompiledResult:
-        sc, K = self.sc, self.K
-        duration = sc.duration_s if duration_s is None else duration_s
-        steps = int(round(duration / self.dt))
-        every = sc.record_every
-        n_rec = steps // every + 1
-        plan = self._plan(steps)
-        st = self._state(self._interval_columns(plan.ch_tick, steps))
-        N, P = len(self.robots), len(self.links)
-        pool = self._pool(max(16, 4 * self.max_deg + 4))
-        ev_cap = 10 * P + 2 * N + len(self.changes) + 64
-        evi = np.empty((max(ev_cap * 4, 4096), 6), dtype=np.int64)  # rows past st.ints[3] are never read
-        evf = np.empty(evi.shape[0])
-        rec = np.full((n_rec, len(COLUMNS), N), np.nan)
-        chunks: list[tuple[np.ndarray, np.ndarray]] = []
+    def _ticks(self, steps, plan, st, pool, evi, evf, rec, chunks, ev_cap, par, progress):
+        """The kernel over ticks 0 .. steps, its buffers grown (the event records set aside into chunks)
+        whenever it stops for room; returns the event buffers in use at the end.  With `par` (several
+        threads), each chunk runs the RK4 phase on one thread or on all, whichever `_Modes` finds faster
+        (the floats are the same either way)."""
+        K = self.K
+        modes = _Modes(par if self.parallel is None else self.parallel, self.parallel is None)
         n = 0
         while n < steps + 1:
-            stop = min(steps + 1, n + CHUNK_TICKS)
-            reached = K.run_ticks(n, stop, self.fleet, self.net, plan, st, pool, evi, evf, rec, self.max_deg)
+            mode, ticks = modes.next()
+            stop = min(steps + 1, n + ticks)
+            t0 = time.perf_counter()
+            reached = K.run_ticks(n, stop, self.fleet, self.net, plan, st, pool, evi, evf, rec, self.max_deg, mode)
+            modes.took(mode, reached - n, time.perf_counter() - t0)
             if reached < stop:  # a buffer wants room before the next tick
                 if st.ints[3] > evi.shape[0] // 2:
                     used = st.ints[3]
@@ -268,6 +341,34 @@ class CompiledNetSim:
             n = reached
             if progress is not None:
                 progress(min(n, steps) * self.dt)
+        return evi, evf
+
+    def run(self, duration_s: float | None = None, *,
+            progress: Callable[[float], None] | None = None) -> CompiledResult:
+        from sim.engine.kernel import numba, threads_for
+
+        sc, K = self.sc, self.K
+        duration = sc.duration_s if duration_s is None else duration_s
+        steps = int(round(duration / self.dt))
+        every = sc.record_every
+        n_rec = steps // every + 1
+        plan = self._plan(steps)
+        st = self._state(self._interval_columns(plan.ch_tick, steps))
+        N, P = len(self.robots), len(self.links)
+        pool = self._pool(max(16, 4 * self.max_deg + 4))
+        ev_cap = 10 * P + 2 * N + len(self.changes) + 64
+        evi = np.empty((max(ev_cap * 4, 4096), 6), dtype=np.int64)  # rows past st.ints[3] are never read
+        evf = np.empty(evi.shape[0])
+        rec = np.full((n_rec, len(COLUMNS), N), np.nan)
+        chunks: list[tuple[np.ndarray, np.ndarray]] = []
+        threads = {None: threads_for(N, K.PARALLEL_MIN_ROBOTS), False: 1,
+                   True: numba.config.NUMBA_NUM_THREADS}[self.parallel]
+        before = numba.get_num_threads()
+        numba.set_num_threads(threads)
+        try:
+            evi, evf = self._ticks(steps, plan, st, pool, evi, evf, rec, chunks, ev_cap, threads > 1, progress)
+        finally:
+            numba.set_num_threads(before)
         chunks.append((evi[:st.ints[3]], evf[:st.ints[3]]))
         records = chunks[0] if len(chunks) == 1 else (np.concatenate([c[0] for c in chunks]),
                                                       np.concatenate([c[1] for c in chunks]))
@@ -287,7 +388,7 @@ class CompiledNetSim:
         intervals = {r: {int(k): int(hist[i, k]) for k in np.flatnonzero(hist[i])} for i, r in enumerate(self.robots)}
         return CompiledResult(ts, int(st.ints[2]), steps, {r: status_names[st.status[i]]
                                                          for i, r in enumerate(self.robots)}, counts, intervals,
-                              records, self._events)
+                              records, self._events, self._events_csv)
 
     def _events(self, evi: np.ndarray, evf: np.ndarray) -> list[Event]:
         """The kernel's records as the reference's (t, kind, robot, detail), in record order.
@@ -322,6 +423,29 @@ class CompiledNetSim:
             if part.any():  # gathered into the messages_dropped event before them
                 events = list(compress(events, (~part).tolist()))
         return events
+
+    def _events_csv(self, evi: np.ndarray, evf: np.ndarray) -> bytes:
+        """events.csv's bytes: the kernel's `format_csv` lines of the delay, drop, duplicate, reorder and
+        messages_dropped records, the lines of the others (`_others`, csv.writer) put in at their places."""
+        K = self.K
+        rows = evi.shape[0]
+        if self._csv_ok:
+            out = np.empty(rows * (self._prefix_max + 2 * self._names_max + 64) + 1, dtype=np.uint8)
+            at, other = np.empty(rows + 1, dtype=np.int64), np.empty(rows, dtype=np.int64)
+            w, n_other = K.format_csv(evi, evf, self.dt, self._kinds, self._kinds_ptr, self._names, self._names_ptr,
+                                      self._prefix, self._prefix_ptr, self.net.name_rank, self._reasons,
+                                      self._reasons_ptr, out, at, other, np.empty(rows, dtype=np.int64))
+        if not self._csv_ok or w < 0:  # names the csv module would quote, or numbers beyond micro_round's
+            return _csv_lines([EVENT_COLUMNS] + [(f"{t:.6f}", k, r, d) for t, k, r, d in self._events(evi, evf)])
+        pieces = [_csv_lines([EVENT_COLUMNS])]
+        done = 0
+        if n_other:
+            where, events = self._others(evi, evf, other[:n_other])
+            for r, (t, k, rb, d) in zip(at[where].tolist(), events):
+                pieces += [out[done:r], _csv_lines([(f"{t:.6f}", k, rb, d)])]
+                done = r
+        pieces.append(out[done:w])
+        return b"".join(pieces)
 
     def _events_by_columns(self, evi: np.ndarray, evf: np.ndarray) -> list[Event]:
         """`_events`, the delay and drop details formatted in Python a column at a time."""

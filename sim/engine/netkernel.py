@@ -33,18 +33,20 @@ loops over robots and messages those were most of the time (8 us per robot-step,
 from __future__ import annotations
 
 import math
+import types
 from typing import NamedTuple
 
 import numpy as np
 
 from agent import fate as FT
-from sim.engine.kernel import CIRCLE, LINE, SINE, _jit as njit, numba  # compiles the laws; cached njit
+from sim.engine.kernel import CIRCLE, LINE, SINE, _jit as njit, numba, prange  # compiles the laws; cached njit
 
 FT.register_numba(numba)
 
 # The helpers are inlined into run_ticks (numba IR inlining): a call passing the State, Plan and Net
 # tuples would cost an atomic reference count per array in them, dozens per robot and tick.
 inline = numba.njit(inline="always", error_model="numpy")
+parallel_njit = njit(parallel=True)
 
 from agent.closedloop import Coordination, closed_loop  # noqa: E402
 from agent.comm import should_send  # noqa: E402  (before the first njit: its file is in the cache's digest)
@@ -67,6 +69,8 @@ W_NOT_ALIVE, W_LOST, W_SILENT = 0, 1, 2
 # event kinds
 (E_CUT, E_UNCUT, E_CRASH, E_RESTART, E_PAUSE, E_UNPAUSE, E_OVERFLOW, E_DROPS, E_DROPS_PART, E_NB_DROPPED,
  E_NB_READMITTED, E_DROP, E_DUPLICATE, E_REORDER, E_DELAY) = range(15)
+
+PARALLEL_MIN_ROBOTS = 64  # the RK4 phase runs on every core from this fleet size on (kernel.threads_for)
 
 # agent.node's constants (checked equal by tests/test_netkernel.py)
 FUTURE_TOLERANCE_S = 0.5
@@ -470,39 +474,21 @@ def _report_drops(nbr_ptr, nbr_idx, unrep, reported_s, ints, evi, evf, i, n, t):
 
 
 @njit
-def _robots(n, rk, rec, kind, slot, cx, cy, radius, direction, start_angle, lx0, ly0, lheading,
-            qx0, qy0, qheading, qc0, qamplitude, qperiod, qtable, qrow,
-            tclosed, tlength, tturn, toffset, tcount, trow, tknots, tcoef, tpsi, tpx, tpy,
-            flam, fphi, fva_hat, fvb_hat, gains, vmin, vmax,
-            nbr_ptr, nbr_idx, rev, link_k, lam, phi, seed_k, dt, detect, compensate, stale_s, va_hat, watch_cuts,
-            event, threshold_m, min_interval_s, max_interval_s, sent_n, sent_s, send_hist,
-            loss_w, loss_p, loss_cov, ge_w, ge_p, ge_r, ge_h, ge_k, ge_cov, dup_w, dup_p, dup_cov,
-            del_w, del_d, del_j, del_dist, del_cov, ro_w, ro_p, ro_hold, ro_cov,
-            y, status, has_eval, ev_last, ticks, published, reported_s, unrep, nb_has, nb_s, nb_t, nb_rx,
-            nb_alive, nb_lost, nb_inrow, cut_now, ge_seq, ge_bad, ints,
-            due, pk, pq, pseq, ps, pt, pn, evi, evf, partials, delays, gam, comp, K):
-    """RobotNode.step(n) of every running robot, in order (and the netsim's recording of each, paused
-    robots' last evaluation included): drops report, Laplacian row, RK4 of the closed loop, then its s
-    message on each directed link to a neighbour.  Returns the count of vd outside [vmin, vmax].
-
-    An array handed to an inlined helper still costs an atomic reference count (twice) at each
-    call: the helpers of the common path (the fault windows, the sums of one or two terms, the
-    delay and drop events) are therefore written out here, and the others are called only when
-    they have something to do."""
+def _rows(n, dt, nbr_ptr, nbr_idx, lam, phi, detect, compensate, stale_s, va_hat, status, reported_s, unrep, nb_has,
+          nb_s, nb_t, nb_rx, nb_alive, nb_lost, nb_inrow, sevi, sevf, sints, sptr, partials, gam, comp, nsum, degf):
+    """The first part of RobotNode.step(n) of every running robot, in order: its drops report and its
+    Laplacian row, (degf[i], nsum[i]) = (degree, sum of gamma_j) over the neighbours in the row.  The
+    events go to the side buffer sevi/sevf, robot i's at sptr[i] .. sptr[i + 1] (`_sends` puts them
+    back in robot order, before each robot's messages)."""
     t = n * dt
-    h = 0.5 * dt
-    bad = 0
+    sints[3] = 0
     for i in range(status.shape[0]):
+        sptr[i] = sints[3]
         if status[i] != UP:
-            if status[i] == PAUSED and rk >= 0 and has_eval[i]:
-                _record(rec, rk, i, flam, fphi, y[0, i], y[1, i], y[2, i], y[3, i], y[4, i], y[5, i],
-                        ev_last[0, i], ev_last[1, i], ev_last[2, i], ev_last[3, i], ev_last[4, i], ev_last[5, i],
-                        ev_last[6, i])
             continue
         if not t - reported_s[i] < DROP_REPORT_S:  # (the test of _report_drops, before it costs its arguments)
-            _report_drops(nbr_ptr, nbr_idx, unrep, reported_s, ints, evi, evf, i, n, t)
-        # RobotNode.neighbour_information: (degree, sum of gamma_j) over the neighbours in the row
-        m = 0
+            _report_drops(nbr_ptr, nbr_idx, unrep, reported_s, sints, sevi, sevf, i, n, t)
+        m = 0  # RobotNode.neighbour_information
         for q in range(nbr_ptr[i], nbr_ptr[i + 1]):
             if not nb_has[q]:
                 continue
@@ -520,9 +506,9 @@ def _robots(n, rk, rec, kind, slot, cx, cy, radius, direction, start_angle, lx0,
                 now_in = 1 if why < 0 else 0
                 if nb_inrow[q] >= 0 and nb_inrow[q] != now_in:
                     if now_in:
-                        _event(evi, evf, ints, n, E_NB_READMITTED, i, nbr_idx[q], 0, 0, 0.0)
+                        _event(sevi, sevf, sints, n, E_NB_READMITTED, i, nbr_idx[q], 0, 0, 0.0)
                     else:
-                        _event(evi, evf, ints, n, E_NB_DROPPED, i, nbr_idx[q], why, 0, silent)
+                        _event(sevi, sevf, sints, n, E_NB_DROPPED, i, nbr_idx[q], why, 0, silent)
                 nb_inrow[q] = now_in
                 if not now_in:
                     continue
@@ -532,64 +518,128 @@ def _robots(n, rk, rec, kind, slot, cx, cy, radius, direction, start_angle, lx0,
             m += 1
         # correctly_rounded_sum, by hand for one or two terms (the IEEE sum is then correctly rounded)
         if m <= 2:
-            nsum = 0.0 if m == 0 else gam[0] if m == 1 else gam[0] + gam[1]
+            s_ = 0.0 if m == 0 else gam[0] if m == 1 else gam[0] + gam[1]
         else:
-            nsum = correctly_rounded_sum(gam, m, partials)
+            s_ = correctly_rounded_sum(gam, m, partials)
         if compensate:
             if m <= 2:
-                nsum += 0.0 if m == 0 else comp[0] if m == 1 else comp[0] + comp[1]
+                s_ += 0.0 if m == 0 else comp[0] if m == 1 else comp[0] + comp[1]
             else:
-                nsum += correctly_rounded_sum(comp, m, partials)
-        degf = float(m)
-        # RK4 of the closed loop: four evaluations, the first one recorded
-        coord = Coordination(flam[i], fphi[i], fva_hat, fvb_hat)
-        j = slot[i]
-        ki = kind[i]
-        a0, a1, a2, a3, a4, a5 = y[0, i], y[1, i], y[2, i], y[3, i], y[4, i], y[5, i]
-        z0, z1, z2, z3, z4, z5 = a0, a1, a2, a3, a4, a5
-        x1, y1, psi1, vd, F, Nn, V2 = 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
-        for stage in range(4):
-            if stage > 0:
-                hh = h if stage < 3 else dt
-                z0 = rk4_stage(a0, K[stage - 1, 0], hh)
-                z1 = rk4_stage(a1, K[stage - 1, 1], hh)
-                z2 = rk4_stage(a2, K[stage - 1, 2], hh)
-                z3 = rk4_stage(a3, K[stage - 1, 3], hh)
-                z4 = rk4_stage(a4, K[stage - 1, 4], hh)
-                z5 = rk4_stage(a5, K[stage - 1, 5], hh)
-            if ki == CIRCLE:
-                f = circle_frame(CircleParams(cx[j], cy[j], radius[j], direction[j], start_angle[j]), z5)
-            elif ki == LINE:
-                f = line_frame(LineParams(lx0[j], ly0[j], lheading[j]), z5)
-            elif ki == SINE:
-                f = sine_curvature_frame(SineCurvatureParams(qx0[j], qy0[j], qheading[j], qc0[j], qamplitude[j],
-                                                             qperiod[j], qtable, qrow[j]), z5)
-            else:
-                f = table_frame(TableParams(tclosed[j], tlength[j], tturn[j], toffset[j], tcount[j], trow[j], tknots,
-                                            tcoef, tpsi, tpx, tpy), z5)
-            ev = closed_loop(z0, z1, z2, z3, z4, z5, f, gains, coord, degf, nsum)
-            K[stage, 0] = ev.dX
-            K[stage, 1] = ev.dY
-            K[stage, 2] = ev.dpsi
-            K[stage, 3] = ev.dv
-            K[stage, 4] = ev.dr
-            K[stage, 5] = ev.ds
-            if stage == 0:
-                x1, y1, psi1, vd, F, Nn, V2 = ev.x1, ev.y1, ev.psi1, ev.vd, ev.F, ev.N, ev.V2
-        if rk >= 0:
-            _record(rec, rk, i, flam, fphi, a0, a1, a2, a3, a4, a5, x1, y1, psi1, vd, F, Nn, V2)
-        y[0, i] = rk4_combine(a0, K[0, 0], K[1, 0], K[2, 0], K[3, 0], dt)
-        y[1, i] = rk4_combine(a1, K[0, 1], K[1, 1], K[2, 1], K[3, 1], dt)
-        y[2, i] = rk4_combine(a2, K[0, 2], K[1, 2], K[2, 2], K[3, 2], dt)
-        y[3, i] = rk4_combine(a3, K[0, 3], K[1, 3], K[2, 3], K[3, 3], dt)
-        y[4, i] = rk4_combine(a4, K[0, 4], K[1, 4], K[2, 4], K[3, 4], dt)
-        y[5, i] = rk4_combine(a5, K[0, 5], K[1, 5], K[2, 5], K[3, 5], dt)
-        ticks[i] += 1
-        ev_last[0, i], ev_last[1, i], ev_last[2, i], ev_last[3, i] = x1, y1, psi1, vd
-        ev_last[4, i], ev_last[5, i], ev_last[6, i] = F, Nn, V2
-        has_eval[i] = True
-        if outside_limits(vd, vmin, vmax):
-            bad += 1
+                s_ += correctly_rounded_sum(comp, m, partials)
+        nsum[i] = s_
+        degf[i] = float(m)
+    sptr[status.shape[0]] = sints[3]
+
+
+def _rk4_fleet(n, rk, rec, kind, slot, cx, cy, radius, direction, start_angle, lx0, ly0, lheading,
+               qx0, qy0, qheading, qc0, qamplitude, qperiod, qtable, qrow,
+               tclosed, tlength, tturn, toffset, tcount, trow, tknots, tcoef, tpsi, tpx, tpy,
+               flam, fphi, fva_hat, fvb_hat, gains, vmin, vmax, dt,
+               y, status, has_eval, ev_last, ticks, nsum, degf, K):
+    """The RK4 step of RobotNode.step(n) of every running robot (and the netsim's recording of each,
+    paused robots' last evaluation included): four evaluations of the closed loop on (degf[i],
+    nsum[i]), the first one recorded.  Returns the count of vd outside [vmin, vmax].
+
+    Each robot reads and writes only its own columns (K[i] is its stages' scratch), so the loop runs
+    over the cores as `_rk4_parallel` with the very same floats, robot for robot; `_rk4_serial` is
+    the same code on one thread."""
+    h = 0.5 * dt
+    bad = 0
+    for i in prange(status.shape[0]):
+        if status[i] != UP:
+            if status[i] == PAUSED and rk >= 0 and has_eval[i]:
+                _record(rec, rk, i, flam, fphi, y[0, i], y[1, i], y[2, i], y[3, i], y[4, i], y[5, i],
+                        ev_last[0, i], ev_last[1, i], ev_last[2, i], ev_last[3, i], ev_last[4, i], ev_last[5, i],
+                        ev_last[6, i])
+        else:
+            coord = Coordination(flam[i], fphi[i], fva_hat, fvb_hat)
+            j = slot[i]
+            ki = kind[i]
+            ns = nsum[i]
+            dg = degf[i]
+            a0, a1, a2, a3, a4, a5 = y[0, i], y[1, i], y[2, i], y[3, i], y[4, i], y[5, i]
+            z0, z1, z2, z3, z4, z5 = a0, a1, a2, a3, a4, a5
+            x1, y1, psi1, vd, F, Nn, V2 = 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
+            for stage in range(4):
+                if stage > 0:
+                    hh = h if stage < 3 else dt
+                    z0 = rk4_stage(a0, K[i, stage - 1, 0], hh)
+                    z1 = rk4_stage(a1, K[i, stage - 1, 1], hh)
+                    z2 = rk4_stage(a2, K[i, stage - 1, 2], hh)
+                    z3 = rk4_stage(a3, K[i, stage - 1, 3], hh)
+                    z4 = rk4_stage(a4, K[i, stage - 1, 4], hh)
+                    z5 = rk4_stage(a5, K[i, stage - 1, 5], hh)
+                if ki == CIRCLE:
+                    f = circle_frame(CircleParams(cx[j], cy[j], radius[j], direction[j], start_angle[j]), z5)
+                elif ki == LINE:
+                    f = line_frame(LineParams(lx0[j], ly0[j], lheading[j]), z5)
+                elif ki == SINE:
+                    f = sine_curvature_frame(SineCurvatureParams(qx0[j], qy0[j], qheading[j], qc0[j], qamplitude[j],
+                                                                 qperiod[j], qtable, qrow[j]), z5)
+                else:
+                    f = table_frame(TableParams(tclosed[j], tlength[j], tturn[j], toffset[j], tcount[j], trow[j],
+                                                tknots, tcoef, tpsi, tpx, tpy), z5)
+                ev = closed_loop(z0, z1, z2, z3, z4, z5, f, gains, coord, dg, ns)
+                K[i, stage, 0] = ev.dX
+                K[i, stage, 1] = ev.dY
+                K[i, stage, 2] = ev.dpsi
+                K[i, stage, 3] = ev.dv
+                K[i, stage, 4] = ev.dr
+                K[i, stage, 5] = ev.ds
+                if stage == 0:
+                    x1, y1, psi1, vd, F, Nn, V2 = ev.x1, ev.y1, ev.psi1, ev.vd, ev.F, ev.N, ev.V2
+            if rk >= 0:
+                _record(rec, rk, i, flam, fphi, a0, a1, a2, a3, a4, a5, x1, y1, psi1, vd, F, Nn, V2)
+            y[0, i] = rk4_combine(a0, K[i, 0, 0], K[i, 1, 0], K[i, 2, 0], K[i, 3, 0], dt)
+            y[1, i] = rk4_combine(a1, K[i, 0, 1], K[i, 1, 1], K[i, 2, 1], K[i, 3, 1], dt)
+            y[2, i] = rk4_combine(a2, K[i, 0, 2], K[i, 1, 2], K[i, 2, 2], K[i, 3, 2], dt)
+            y[3, i] = rk4_combine(a3, K[i, 0, 3], K[i, 1, 3], K[i, 2, 3], K[i, 3, 3], dt)
+            y[4, i] = rk4_combine(a4, K[i, 0, 4], K[i, 1, 4], K[i, 2, 4], K[i, 3, 4], dt)
+            y[5, i] = rk4_combine(a5, K[i, 0, 5], K[i, 1, 5], K[i, 2, 5], K[i, 3, 5], dt)
+            ticks[i] += 1
+            ev_last[0, i], ev_last[1, i], ev_last[2, i], ev_last[3, i] = x1, y1, psi1, vd
+            ev_last[4, i], ev_last[5, i], ev_last[6, i] = F, Nn, V2
+            has_eval[i] = True
+            if outside_limits(vd, vmin, vmax):
+                bad += 1
+    return bad
+
+
+def _renamed(fn, name: str):
+    """A copy of fn under another name: numba's cache keys a compiled function by its name, and the
+    serial and the parallel compilations of one loop must not share an entry."""
+    out = types.FunctionType(fn.__code__, fn.__globals__, name, fn.__defaults__, fn.__closure__)
+    out.__qualname__ = name
+    return out
+
+
+_rk4_parallel = parallel_njit(_renamed(_rk4_fleet, "_rk4_parallel"))
+_rk4_serial = njit(_renamed(_rk4_fleet, "_rk4_serial"))
+
+
+@njit
+def _sends(n, nbr_ptr, nbr_idx, rev, link_k, lam, seed_k, dt, va_hat, watch_cuts,
+           event, threshold_m, min_interval_s, max_interval_s, sent_n, sent_s, send_hist,
+           loss_w, loss_p, loss_cov, ge_w, ge_p, ge_r, ge_h, ge_k, ge_cov, dup_w, dup_p, dup_cov,
+           del_w, del_d, del_j, del_dist, del_cov, ro_w, ro_p, ro_hold, ro_cov,
+           y, status, published, cut_now, ge_seq, ge_bad, ints,
+           due, pk, pq, pseq, ps, pt, pn, evi, evf, sevi, sevf, sptr, partials, delays):
+    """The end of RobotNode.step(n) of every running robot, in order: the events of its `_rows` part,
+    then its s message on each directed link to a neighbour.
+
+    An array handed to an inlined helper still costs an atomic reference count (twice) at each
+    call: the helpers of the common path (the fault windows, the sums of one or two terms, the
+    delay and drop events) are therefore written out here."""
+    t = n * dt
+    for i in range(status.shape[0]):
+        for a in range(sptr[i], sptr[i + 1]):
+            e = ints[3]
+            for c in range(6):
+                evi[e, c] = sevi[a, c]
+            evf[e] = sevf[a]
+            ints[3] = e + 1
+        if status[i] != UP:
+            continue
         seq = n + 1
         s_new = y[5, i]
         tm = (n + 1) * dt
@@ -683,7 +733,6 @@ def _robots(n, rk, rec, kind, slot, cx, cy, radius, direction, start_angle, lx0,
                 ps[jr, a] = s_new
                 pt[jr, a] = tm
                 pn[jr] = a + 1
-    return bad
 
 
 @inline
@@ -706,7 +755,7 @@ def _record(rec, rk, i, lam, phi, x, yy, psi, v_, r_, s, x1, y1, psi1, vd, F, N,
 
 
 @njit
-def run_ticks(n0, n1, fl, net, pl, st, pool, evi, evf, rec, max_deg):
+def run_ticks(n0, n1, fl, net, pl, st, pool, evi, evf, rec, max_deg, par):
     """Ticks n0 .. n1 - 1; returns the first tick not run (n1, or earlier when a buffer needs room).
 
     Each phase of a tick is one call over the whole fleet with its arrays as plain arguments (no
@@ -719,7 +768,11 @@ def run_ticks(n0, n1, fl, net, pl, st, pool, evi, evf, rec, max_deg):
     counts, skip, order = np.empty(room, dtype=np.int64), np.empty(room, dtype=np.int64), np.empty(room, dtype=np.int64)
     idx, seqs, qs = np.empty(cap, dtype=np.int64), np.empty(cap, dtype=np.int64), np.empty(cap, dtype=np.int64)
     ss, ts = np.empty(cap), np.empty(cap)
-    K = np.empty((4, 6))
+    K = np.empty((N, 4, 6))
+    nsum, degf = np.empty(N), np.empty(N)
+    side = 4 * P + N + 8  # the most events `_rows` writes in a tick: a report of 3 parts per link, a row change
+    sevi, sevf, sints, sptr = np.empty((side, 6), dtype=np.int64), np.empty(side), np.zeros(4, dtype=np.int64), \
+        np.empty(N + 1, dtype=np.int64)
     ev_cap = evi.shape[0]
     per_tick = 10 * P + 2 * N + pl.ch_tick.shape[0] + 8
     ptr, pn, ints = net.nbr_ptr, pool.n, st.ints
@@ -740,21 +793,30 @@ def run_ticks(n0, n1, fl, net, pl, st, pool, evi, evf, rec, max_deg):
                      st.nb_has, st.nb_seq, st.nb_s, st.nb_t, st.nb_rx, st.rx, ints, evi, evf, idx, counts, skip,
                      order, seqs, ss, ts, qs)
         rk = n // net.record_every if n % net.record_every == 0 else -1
-        ints[2] += _robots(n, rk, rec, fl.kind, fl.slot, c.cx, c.cy, c.radius, c.direction, c.start_angle,
-                           li.x0, li.y0, li.heading, sn.x0, sn.y0, sn.heading, sn.c0, sn.amplitude, sn.period,
-                           sn.table, sn.row, ta.closed, ta.length, ta.turn, ta.offset, ta.count, ta.row, ta.knots,
-                           ta.coef, ta.psi, ta.px, ta.py, fl.lam, fl.phi, fl.va_hat, fl.vb_hat, fl.gains, fl.vmin,
-                           fl.vmax, ptr, net.nbr_idx, net.rev, net.link_k, net.lam, net.phi, net.seed_k, net.dt,
-                           net.detect, net.compensate, net.stale_s, net.va_hat, net.watch_cuts,
-                           net.event, net.threshold_m, net.min_interval_s, net.max_interval_s, st.sent_n, st.sent_s,
-                           st.send_hist,
-                           pl.loss_w, pl.loss_p, pl.loss_cov, pl.ge_w, pl.ge_p, pl.ge_r, pl.ge_h, pl.ge_k, pl.ge_cov,
-                           pl.dup_w, pl.dup_p, pl.dup_cov, pl.del_w, pl.del_d, pl.del_j, pl.del_dist, pl.del_cov,
-                           pl.ro_w, pl.ro_p, pl.ro_hold, pl.ro_cov,
-                           st.y, st.status, st.has_eval, st.ev_last, st.ticks, st.published, st.reported_s, st.unrep,
-                           st.nb_has, st.nb_s, st.nb_t, st.nb_rx, st.nb_alive, st.nb_lost, st.nb_inrow, st.cut_now,
-                           st.ge_seq, st.ge_bad, ints, pool.due, pool.k, pool.q, pool.seq, pool.s, pool.t, pn,
-                           evi, evf, partials, delays, gam, comp, K)
+        _rows(n, net.dt, ptr, net.nbr_idx, net.lam, net.phi, net.detect, net.compensate, net.stale_s, net.va_hat,
+              st.status, st.reported_s, st.unrep, st.nb_has, st.nb_s, st.nb_t, st.nb_rx, st.nb_alive, st.nb_lost,
+              st.nb_inrow, sevi, sevf, sints, sptr, partials, gam, comp, nsum, degf)
+        if par:
+            ints[2] += _rk4_parallel(n, rk, rec, fl.kind, fl.slot, c.cx, c.cy, c.radius, c.direction, c.start_angle,
+                                     li.x0, li.y0, li.heading, sn.x0, sn.y0, sn.heading, sn.c0, sn.amplitude,
+                                     sn.period, sn.table, sn.row, ta.closed, ta.length, ta.turn, ta.offset, ta.count,
+                                     ta.row, ta.knots, ta.coef, ta.psi, ta.px, ta.py, fl.lam, fl.phi, fl.va_hat,
+                                     fl.vb_hat, fl.gains, fl.vmin, fl.vmax, net.dt, st.y, st.status, st.has_eval,
+                                     st.ev_last, st.ticks, nsum, degf, K)
+        else:
+            ints[2] += _rk4_serial(n, rk, rec, fl.kind, fl.slot, c.cx, c.cy, c.radius, c.direction, c.start_angle,
+                                   li.x0, li.y0, li.heading, sn.x0, sn.y0, sn.heading, sn.c0, sn.amplitude,
+                                   sn.period, sn.table, sn.row, ta.closed, ta.length, ta.turn, ta.offset, ta.count,
+                                   ta.row, ta.knots, ta.coef, ta.psi, ta.px, ta.py, fl.lam, fl.phi, fl.va_hat,
+                                   fl.vb_hat, fl.gains, fl.vmin, fl.vmax, net.dt, st.y, st.status, st.has_eval,
+                                   st.ev_last, st.ticks, nsum, degf, K)
+        _sends(n, ptr, net.nbr_idx, net.rev, net.link_k, net.lam, net.seed_k, net.dt, net.va_hat, net.watch_cuts,
+               net.event, net.threshold_m, net.min_interval_s, net.max_interval_s, st.sent_n, st.sent_s, st.send_hist,
+               pl.loss_w, pl.loss_p, pl.loss_cov, pl.ge_w, pl.ge_p, pl.ge_r, pl.ge_h, pl.ge_k, pl.ge_cov,
+               pl.dup_w, pl.dup_p, pl.dup_cov, pl.del_w, pl.del_d, pl.del_j, pl.del_dist, pl.del_cov,
+               pl.ro_w, pl.ro_p, pl.ro_hold, pl.ro_cov, st.y, st.status, st.published, st.cut_now, st.ge_seq,
+               st.ge_bad, ints, pool.due, pool.k, pool.q, pool.seq, pool.s, pool.t, pn, evi, evf, sevi, sevf, sptr,
+               partials, delays)
     return n1
 
 
@@ -833,3 +895,129 @@ def format_details(evi, evf, prefix, prefix_ptr, out):
         out[w] = 10
         w += 1
     return w
+
+
+CSV_KINDS = (E_DELAY, E_DROP, E_DUPLICATE, E_REORDER, E_DROPS, E_DROPS_PART)  # what `format_csv` writes
+
+
+@inline
+def _put_micro(out, w, v):
+    """f"{v:.6f}" of 0 <= v < 9e9 at out[w:]; returns the position after it."""
+    k = micro_round(v)
+    w = _put_int(out, w, k // 1000000)
+    out[w] = 46
+    frac = k % 1000000
+    for d in range(6):
+        out[w + 6 - d] = 48 + frac % 10
+        frac //= 10
+    return w + 7
+
+
+@inline
+def _put_text(out, w, text, ptr, k):
+    a, b = ptr[k], ptr[k + 1]
+    out[w:w + b - a] = text[a:b]
+    return w + b - a
+
+
+@inline
+def _put_drops(out, w, evi, e, names, names_ptr, name_rank, reasons, reasons_ptr, order):
+    """messages_dropped's detail from its part records e + 1, ...: "{sender}: {reason}={k} ...; ..." by
+    sender name, then reason (sim/engine/netcompiled.py's close_drops); returns (position, parts)."""
+    m = 0
+    while e + 1 + m < evi.shape[0] and evi[e + 1 + m, 1] == E_DROPS_PART:
+        v = e + 1 + m
+        b = m - 1
+        while b >= 0 and (name_rank[evi[order[b], 3]] > name_rank[evi[v, 3]] or (
+                evi[order[b], 3] == evi[v, 3] and evi[order[b], 4] > evi[v, 4])):
+            order[b + 1] = order[b]
+            b -= 1
+        order[b + 1] = v
+        m += 1
+    for a in range(m):
+        r = order[a]
+        if a > 0:
+            out[w] = 59 if evi[r, 3] != evi[order[a - 1], 3] else 32  # "; " between senders, " " between reasons
+            w += 1
+            if evi[r, 3] != evi[order[a - 1], 3]:
+                out[w] = 32
+                w += 1
+        if a == 0 or evi[r, 3] != evi[order[a - 1], 3]:
+            w = _put_text(out, w, names, names_ptr, evi[r, 3])
+            out[w] = 58
+            out[w + 1] = 32
+            w += 2
+        w = _put_text(out, w, reasons, reasons_ptr, evi[r, 4])
+        out[w] = 61
+        w = _put_int(out, w + 1, evi[r, 5])
+    return w, m
+
+
+@njit
+def format_csv(evi, evf, dt, kinds, kinds_ptr, names, names_ptr, prefix, prefix_ptr, name_rank, reasons,
+               reasons_ptr, out, at, other, order):
+    """The events.csv lines (rundir.write_events's, "{t:.6f},{kind},{robot},{detail}\n") of every
+    CSV_KINDS record into out as ASCII; at[e] is where record e's line starts and at[len] the end.  A
+    record of another kind writes nothing: its index goes to other (the caller puts its line in at
+    at[e]).  kinds[kinds_ptr[k]:kinds_ptr[k + 1]] is kind k's name, names the robots', prefix link p's
+    "{link} seq=", reasons the node-side drop reasons' (none of them needs quoting).  The details:
+    delay "{link} seq={seq} {delay:.6f}", drop "{link} seq={seq} loss|burst", duplicate "{link}
+    seq={seq}", reorder "{link} seq={seq} held", messages_dropped `_put_drops`'s.  Returns (the length
+    written, the count of others), or (-1, 0) if a time or delay is beyond micro_round's range."""
+    w = 0
+    no = 0
+    e = 0
+    rows = evi.shape[0]
+    while e < rows:
+        at[e] = w
+        kind = evi[e, 1]
+        if kind != E_DELAY and kind != E_DROP and kind != E_DUPLICATE and kind != E_REORDER and kind != E_DROPS:
+            other[no] = e
+            no += 1
+            e += 1
+            continue
+        t = evi[e, 0] * dt
+        if not t < 9e9 or (kind == E_DELAY and not (0.0 <= evf[e] < 9e9)):
+            return -1, 0
+        w = _put_micro(out, w, t)
+        out[w] = 44
+        w = _put_text(out, w + 1, kinds, kinds_ptr, kind)
+        out[w] = 44
+        w = _put_text(out, w + 1, names, names_ptr, evi[e, 2])
+        out[w] = 44
+        w += 1
+        if kind == E_DROPS:
+            w, m = _put_drops(out, w, evi, e, names, names_ptr, name_rank, reasons, reasons_ptr, order)
+            out[w] = 10
+            w += 1
+            for a in range(m):
+                at[e + 1 + a] = w
+            e += 1 + m
+            continue
+        w = _put_text(out, w, prefix, prefix_ptr, evi[e, 3])
+        w = _put_int(out, w, evi[e, 4])
+        if kind == E_DELAY:
+            out[w] = 32
+            w = _put_micro(out, w + 1, evf[e])
+        elif kind == E_DROP:
+            out[w] = 32
+            w += 1
+            if evi[e, 5] == 1:
+                out[w:w + 4] = LOSS_TEXT
+                w += 4
+            else:
+                out[w:w + 5] = BURST_TEXT
+                w += 5
+        elif kind == E_REORDER:
+            out[w:w + 5] = HELD_TEXT
+            w += 5
+        out[w] = 10
+        w += 1
+        e += 1
+    at[rows] = w
+    return w, no
+
+
+LOSS_TEXT = np.frombuffer(b"loss", dtype=np.uint8)
+BURST_TEXT = np.frombuffer(b"burst", dtype=np.uint8)
+HELD_TEXT = np.frombuffer(b" held", dtype=np.uint8)

@@ -72,6 +72,11 @@ def write_events(d: Path, events: Iterable[tuple[float, str, str, str]]) -> None
             w.writerow((f"{t:.6f}", kind, robot, detail))
 
 
+def write_events_csv(d: Path, data: bytes) -> None:
+    """events.csv from its content, as `write_events` would write it (the compiled netsim's `events_csv`)."""
+    (d / "events.csv").write_bytes(data)
+
+
 def meta(sc: Scenario, **extra: Any) -> dict[str, Any]:
     return {"seed": sc.seed, "scenario": sc.name, "scenario_source": sc.source, "versions": versions(),
             "command": [os.path.basename(sys.argv[0])] + sys.argv[1:], **extra}
