@@ -12,7 +12,9 @@ graph (degree 3: the neighbour sums are math.fsum's, not two-term additions).
 from __future__ import annotations
 
 import csv
+import dataclasses
 import json
+from collections import Counter
 from pathlib import Path
 
 import numpy as np
@@ -239,3 +241,57 @@ def test_the_kernel_formatted_events_are_the_column_decoded_ones():
     kinds = {e[1] for e in fast}
     assert {"delay", "drop", "duplicate", "reorder", "messages_dropped"} <= kinds
     assert fast == slow and len(fast) > 10000
+
+
+def _ring64_everything():
+    from agent.faults import Delay, Duplicate, FaultSchedule, Links, Loss, Reorder, Window
+
+    sc = load_scenario(REPO / "scenarios" / "faults" / "ring64.toml")
+    return sc, FaultSchedule(delays=(Delay(Window(), Links.all(), 0.05, 0.01, "uniform"),),
+                             losses=(Loss(Window(), Links.all(), 0.2),),
+                             duplicates_=(Duplicate(Window(), Links.all(), 0.1),),
+                             reorders=(Reorder(Window(), Links.all(), 0.1, 0.03),))
+
+
+def test_one_thread_and_all_give_the_same_bits():
+    """The RK4 phase over the cores (prange), on one thread, and chosen chunk by chunk by timing: the same
+    events.csv, the same timeseries to the bit, the same counts, on a 64-robot ring with every fault."""
+    from sim.engine.netcompiled import CompiledNetSim
+
+    sc, plan = _ring64_everything()
+    got = {}
+    for parallel in (False, True, None):
+        sim = CompiledNetSim(sc, plan)
+        sim.parallel = parallel
+        res = sim.run(1.5)
+        got[parallel] = res.events_csv(), res.timeseries, res.counts, res.vd_out_of_range
+    one, alls, timed = got[False], got[True], got[None]
+    for other in (alls, timed):
+        assert other[0] == one[0] and other[2:] == one[2:]
+        for c in one[1].data:
+            assert np.array_equal(other[1][c], one[1][c], equal_nan=True), c
+
+
+def test_events_csv_is_the_events_written_by_rundir(tmp_path, monkeypatch):
+    """CompiledResult.events_csv (the kernel's format_csv, in one piece or in chunks over the cores)
+    against rundir.write_events of the decoded events, with delays, drops, duplicates, reorders,
+    node-side drop reports, a crash and a restart among them."""
+    from agent.faults import Crash, Restart
+    from sim.engine import netcompiled
+    from sim.results import rundir
+
+    sc, plan = _ring64_everything()
+    plan = dataclasses.replace(plan, crashes=(Crash(sc.robot_ids[3], 0.5),),
+                               restarts=(Restart(sc.robot_ids[3], 1.0, "fresh"),))
+    sim = netcompiled.CompiledNetSim(sc, plan)
+    res = sim.run(2.0)
+    rundir.write_events(tmp_path, res.events)
+    want = (tmp_path / "events.csv").read_bytes()
+    kinds = {e[1] for e in res.events}
+    assert {"delay", "drop", "duplicate", "reorder", "messages_dropped", "crash", "restart"} <= kinds
+    assert res.events_csv() == want
+    monkeypatch.setattr(netcompiled, "CSV_PARALLEL_ROWS", 1)
+    for threads in (2, 5):
+        sim._csv_threads = threads
+        assert res.events_csv() == want, threads
+    assert res.event_counts() == dict(sorted(Counter(e[1] for e in res.events).items()))

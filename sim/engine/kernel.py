@@ -21,6 +21,11 @@ import numpy as np
 
 from agent.jit import cache_dir, compile_laws
 
+# OpenMP's threads (numba's threading layer here) wait for the next parallel loop asleep, not spinning:
+# on a shared machine a spinning worker takes the core from the very thread it waits for (measured on
+# these 2 cores at load ~10: the RK4 phase of a 256-robot tick 17-30 x slower on two threads than on
+# one with the default spin, 3000 spins 1.7 x, asleep 1.0 x).  Read when OpenMP is first loaded.
+os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 numba = compile_laws()
 if numba is None:  # pragma: no cover - numba is a dependency
     raise ImportError("sim.engine.kernel needs numba")

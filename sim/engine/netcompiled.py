@@ -38,6 +38,7 @@ KIND_NAMES = ("cut", "uncut", "crash", "restart", "pause", "unpause", "overflow"
 CSV_SPECIAL = frozenset(',"\r\n')  # a field with one of these is quoted by the csv module
 FILE_ENCODING = io.TextIOWrapper(io.BytesIO()).encoding  # what open(path, "w") encodes with
 CHUNK_TICKS = 1000  # ticks per kernel call (progress is reported between calls)
+CSV_PARALLEL_ROWS = 100_000  # from this many event records on, events.csv is formatted in chunks over the cores
 PROBE_TICKS = 25  # ticks per kernel call while timing one thread against all (_Modes)
 REPROBE_CHUNKS = 10
 EVENT_ROWS_MAX = 1 << 20  # the event buffer grows (doubling) up to this many records, then is set aside in chunks
@@ -149,6 +150,12 @@ class _Modes:
             return not fast, PROBE_TICKS
         return fast, CHUNK_TICKS
 
+    def faster(self) -> bool:
+        """Whether all threads are the faster way, as far as timed."""
+        if not self.probe:
+            return self.par
+        return True in self.best and False in self.best and self.best[True] < self.best[False]
+
     def took(self, mode: bool, ticks: int, wall_s: float) -> None:
         if ticks <= 0:
             return
@@ -175,6 +182,7 @@ class CompiledNetSim:
 
         self.K = K
         self.parallel: bool | None = None  # the RK4 phase on all threads (True), one (False), or whichever is faster
+        self._csv_threads = 1  # the threads the last run found faster, for formatting events.csv
         self.sc, self.schedule = sc, schedule
         self.seed = sc.seed if seed is None else seed
         why = supports(sc, schedule, options)
@@ -315,6 +323,8 @@ class CompiledNetSim:
         whenever it stops for room; returns the event buffers in use at the end.  With `par` (several
         threads), each chunk runs the RK4 phase on one thread or on all, whichever `_Modes` finds faster
         (the floats are the same either way)."""
+        from sim.engine.kernel import numba
+
         K = self.K
         modes = _Modes(par if self.parallel is None else self.parallel, self.parallel is None)
         n = 0
@@ -324,6 +334,7 @@ class CompiledNetSim:
             t0 = time.perf_counter()
             reached = K.run_ticks(n, stop, self.fleet, self.net, plan, st, pool, evi, evf, rec, self.max_deg, mode)
             modes.took(mode, reached - n, time.perf_counter() - t0)
+            self._csv_threads = numba.get_num_threads() if modes.faster() else 1
             if reached < stop:  # a buffer wants room before the next tick
                 if st.ints[3] > evi.shape[0] // 2:
                     used = st.ints[3]
@@ -426,26 +437,53 @@ class CompiledNetSim:
 
     def _events_csv(self, evi: np.ndarray, evf: np.ndarray) -> bytes:
         """events.csv's bytes: the kernel's `format_csv` lines of the delay, drop, duplicate, reorder and
-        messages_dropped records, the lines of the others (`_others`, csv.writer) put in at their places."""
-        K = self.K
-        rows = evi.shape[0]
-        if self._csv_ok:
-            out = np.empty(rows * (self._prefix_max + 2 * self._names_max + 64) + 1, dtype=np.uint8)
-            at, other = np.empty(rows + 1, dtype=np.int64), np.empty(rows, dtype=np.int64)
-            w, n_other = K.format_csv(evi, evf, self.dt, self._kinds, self._kinds_ptr, self._names, self._names_ptr,
-                                      self._prefix, self._prefix_ptr, self.net.name_rank, self._reasons,
-                                      self._reasons_ptr, out, at, other, np.empty(rows, dtype=np.int64))
-        if not self._csv_ok or w < 0:  # names the csv module would quote, or numbers beyond micro_round's
+        messages_dropped records (in chunks over the cores when the kernel's RK4 ran faster so), the
+        lines of the others (`_others`, csv.writer) put in at their places."""
+        lines = self._format(evi, evf) if self._csv_ok else None
+        if lines is None:  # names the csv module would quote, or numbers beyond micro_round's range
             return _csv_lines([EVENT_COLUMNS] + [(f"{t:.6f}", k, r, d) for t, k, r, d in self._events(evi, evf)])
+        out, at, spans, other = lines
         pieces = [_csv_lines([EVENT_COLUMNS])]
-        done = 0
-        if n_other:
-            where, events = self._others(evi, evf, other[:n_other])
-            for r, (t, k, rb, d) in zip(at[where].tolist(), events):
+        where, events = self._others(evi, evf, other) if other.size else ([], [])
+        splice = zip(at[where].tolist(), events)  # in order of position: each within its span
+        nxt = next(splice, None)
+        for lo, hi in spans:
+            done = lo
+            while nxt is not None and nxt[0] <= hi:
+                r, (t, k, rb, d) = nxt
                 pieces += [out[done:r], _csv_lines([(f"{t:.6f}", k, rb, d)])]
                 done = r
-        pieces.append(out[done:w])
+                nxt = next(splice, None)
+            pieces.append(out[done:hi])
         return b"".join(pieces)
+
+    def _format(self, evi: np.ndarray, evf: np.ndarray):
+        """`format_csv` over the records: (out, at, the spans of out written in order, the others' rows),
+        or None if a number is beyond its range."""
+        K = self.K
+        rows = evi.shape[0]
+        per_row = self._prefix_max + 2 * self._names_max + 64
+        parts = self._csv_threads if rows >= CSV_PARALLEL_ROWS else 1
+        bounds = [rows * c // parts for c in range(parts + 1)]
+        for c in range(1, parts):  # never between a messages_dropped record and its parts
+            while bounds[c] < rows and evi[bounds[c], 1] == K.E_DROPS_PART:
+                bounds[c] += 1
+        bounds_a = np.array(bounds, dtype=np.int64)
+        starts = bounds_a[:-1] * per_row
+        out = np.empty(rows * per_row + 1, dtype=np.uint8)
+        at, other, order = (np.empty(rows, dtype=np.int64) for _ in range(3))
+        args = (self.dt, self._kinds, self._kinds_ptr, self._names, self._names_ptr, self._prefix, self._prefix_ptr,
+                self.net.name_rank, self._reasons, self._reasons_ptr, out, at)
+        if parts == 1:
+            end, n_other = K.format_csv(evi, evf, 0, rows, 0, *args, other, order)
+            ends, n_others = np.array([end]), np.array([n_other])
+        else:
+            ends, n_others = np.empty(parts, dtype=np.int64), np.empty(parts, dtype=np.int64)
+            K.format_csv_chunks(evi, evf, bounds_a, starts, *args, other, order, ends, n_others)
+        if (ends < 0).any():
+            return None
+        others = np.concatenate([other[bounds[c]:bounds[c] + n_others[c]] for c in range(parts)])
+        return out, at, list(zip(starts.tolist(), ends.tolist())), others
 
     def _events_by_columns(self, evi: np.ndarray, evf: np.ndarray) -> list[Event]:
         """`_events`, the delay and drop details formatted in Python a column at a time."""

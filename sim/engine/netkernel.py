@@ -954,20 +954,20 @@ def _put_drops(out, w, evi, e, names, names_ptr, name_rank, reasons, reasons_ptr
 
 
 @njit
-def format_csv(evi, evf, dt, kinds, kinds_ptr, names, names_ptr, prefix, prefix_ptr, name_rank, reasons,
+def format_csv(evi, evf, lo, hi, w, dt, kinds, kinds_ptr, names, names_ptr, prefix, prefix_ptr, name_rank, reasons,
                reasons_ptr, out, at, other, order):
     """The events.csv lines (rundir.write_events's, "{t:.6f},{kind},{robot},{detail}\n") of every
-    CSV_KINDS record into out as ASCII; at[e] is where record e's line starts and at[len] the end.  A
-    record of another kind writes nothing: its index goes to other (the caller puts its line in at
-    at[e]).  kinds[kinds_ptr[k]:kinds_ptr[k + 1]] is kind k's name, names the robots', prefix link p's
-    "{link} seq=", reasons the node-side drop reasons' (none of them needs quoting).  The details:
-    delay "{link} seq={seq} {delay:.6f}", drop "{link} seq={seq} loss|burst", duplicate "{link}
-    seq={seq}", reorder "{link} seq={seq} held", messages_dropped `_put_drops`'s.  Returns (the length
-    written, the count of others), or (-1, 0) if a time or delay is beyond micro_round's range."""
-    w = 0
+    CSV_KINDS record e in lo .. hi - 1 into out from w on, as ASCII; at[e] is where record e's line
+    starts.  A record of another kind writes nothing: its index goes to other (the caller puts its line
+    in at at[e]); order is scratch, as long as the records.  kinds[kinds_ptr[k]:kinds_ptr[k + 1]] is
+    kind k's name, names the robots', prefix link p's "{link} seq=", reasons the node-side drop
+    reasons' (none of them needs quoting).  The details: delay "{link} seq={seq} {delay:.6f}", drop
+    "{link} seq={seq} loss|burst", duplicate "{link} seq={seq}", reorder "{link} seq={seq} held",
+    messages_dropped `_put_drops`'s.  Returns (the position after the last line, the count of
+    others), or (-1, 0) if a time or delay is beyond micro_round's range."""
     no = 0
-    e = 0
-    rows = evi.shape[0]
+    e = lo
+    rows = hi
     while e < rows:
         at[e] = w
         kind = evi[e, 1]
@@ -1014,8 +1014,20 @@ def format_csv(evi, evf, dt, kinds, kinds_ptr, names, names_ptr, prefix, prefix_
         out[w] = 10
         w += 1
         e += 1
-    at[rows] = w
     return w, no
+
+
+@parallel_njit
+def format_csv_chunks(evi, evf, bounds, starts, dt, kinds, kinds_ptr, names, names_ptr, prefix, prefix_ptr, name_rank,
+                      reasons, reasons_ptr, out, at, other, order, ends, n_other):
+    """`format_csv` of the records bounds[c] .. bounds[c + 1] - 1 from out[starts[c]] on, each chunk c on
+    its own thread (no chunk starts inside a messages_dropped record's parts): ends[c] and n_other[c]
+    are what format_csv returned for it, its others at other[bounds[c]:]."""
+    for c in prange(bounds.shape[0] - 1):
+        lo, hi = bounds[c], bounds[c + 1]
+        ends[c], n_other[c] = format_csv(evi, evf, lo, hi, starts[c], dt, kinds, kinds_ptr, names, names_ptr, prefix,
+                                         prefix_ptr, name_rank, reasons, reasons_ptr, out, at, other[lo:hi],
+                                         order[lo:hi])
 
 
 LOSS_TEXT = np.frombuffer(b"loss", dtype=np.uint8)
