@@ -94,7 +94,7 @@ def run_compiled(sc) -> Timing:
     t1 = time.perf_counter()
     data = res.events_csv()  # events.csv's bytes, produced here, inside the timed span
     t2, c2 = time.perf_counter(), time.process_time()
-    return Timing(t2 - t0, c2 - c0, kernel.elapsed_s, t2 - t1, data.count(b"\n") - 1)
+    return Timing(t2 - t0, c2 - c0, kernel.elapsed_s, t2 - t1, bytes(data).count(b"\n") - 1)
 
 
 def run_nodes(sc) -> Timing:

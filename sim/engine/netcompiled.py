@@ -54,13 +54,14 @@ class CompiledResult:
     send_intervals: dict[str, dict[int, int]]  # per robot: ticks between two sends -> count (RobotNode's)
     records: tuple[np.ndarray, np.ndarray]  # the kernel's event records
     decode: Callable[[np.ndarray, np.ndarray], list[Event]]
-    to_csv: Callable[[np.ndarray, np.ndarray], bytes]
+    to_csv: Callable[[np.ndarray, np.ndarray], bytes | memoryview]
     engine: str = "compiled"
     _events: list[Event] | None = None
 
-    def events_csv(self) -> bytes:
+    def events_csv(self) -> bytes | memoryview:
         """events.csv's content, byte for byte as rundir.write_events writes `events`, straight from the
-        records (the common kinds formatted by the kernel's `format_csv`: no Python object per event)."""
+        records (the common kinds formatted by the kernel's `format_csv`: no Python object per event);
+        bytes-like (a view of the kernel's text when no line of Python's is put in)."""
         return self.to_csv(*self.records)
 
     def event_counts(self) -> dict[str, int]:
@@ -435,31 +436,28 @@ class CompiledNetSim:
                 events = list(compress(events, (~part).tolist()))
         return events
 
-    def _events_csv(self, evi: np.ndarray, evf: np.ndarray) -> bytes:
+    def _events_csv(self, evi: np.ndarray, evf: np.ndarray) -> memoryview | bytes:
         """events.csv's bytes: the kernel's `format_csv` lines of the delay, drop, duplicate, reorder and
         messages_dropped records (in chunks over the cores when the kernel's RK4 ran faster so), the
         lines of the others (`_others`, csv.writer) put in at their places."""
         lines = self._format(evi, evf) if self._csv_ok else None
         if lines is None:  # names the csv module would quote, or numbers beyond micro_round's range
             return _csv_lines([EVENT_COLUMNS] + [(f"{t:.6f}", k, r, d) for t, k, r, d in self._events(evi, evf)])
-        out, at, spans, other = lines
-        pieces = [_csv_lines([EVENT_COLUMNS])]
-        where, events = self._others(evi, evf, other) if other.size else ([], [])
-        splice = zip(at[where].tolist(), events)  # in order of position: each within its span
-        nxt = next(splice, None)
-        for lo, hi in spans:
-            done = lo
-            while nxt is not None and nxt[0] <= hi:
-                r, (t, k, rb, d) = nxt
-                pieces += [out[done:r], _csv_lines([(f"{t:.6f}", k, rb, d)])]
-                done = r
-                nxt = next(splice, None)
-            pieces.append(out[done:hi])
+        out, end, other, other_at = lines
+        if not other.size:
+            return memoryview(out)[:end]  # no copy of the text
+        where, events = self._others(evi, evf, other)
+        assert np.array_equal(where, other)  # one event each (the parts of a messages_dropped are formatted)
+        pieces, done = [], 0
+        for r, (t, k, rb, d) in zip(other_at.tolist(), events):  # in order of position
+            pieces += [out[done:r], _csv_lines([(f"{t:.6f}", k, rb, d)])]
+            done = r
+        pieces.append(out[done:end])
         return b"".join(pieces)
 
     def _format(self, evi: np.ndarray, evf: np.ndarray):
-        """`format_csv` over the records: (out, at, the spans of out written in order, the others' rows),
-        or None if a number is beyond its range."""
+        """The header and `format_csv` of the records in out[:end]: (out, end, the others' rows, where their
+        lines go in out), or None if a number is beyond its range."""
         K = self.K
         rows = evi.shape[0]
         per_row = self._prefix_max + 2 * self._names_max + 64
@@ -468,22 +466,28 @@ class CompiledNetSim:
         for c in range(1, parts):  # never between a messages_dropped record and its parts
             while bounds[c] < rows and evi[bounds[c], 1] == K.E_DROPS_PART:
                 bounds[c] += 1
+        head = _csv_lines([EVENT_COLUMNS])
         bounds_a = np.array(bounds, dtype=np.int64)
-        starts = bounds_a[:-1] * per_row
-        out = np.empty(rows * per_row + 1, dtype=np.uint8)
-        at, other, order = (np.empty(rows, dtype=np.int64) for _ in range(3))
+        starts = bounds_a[:-1] * per_row + len(head)
+        out = np.empty(rows * per_row + len(head), dtype=np.uint8)
+        out[:len(head)] = np.frombuffer(head, dtype=np.uint8)
+        other, other_at, order = (np.empty(rows, dtype=np.int64) for _ in range(3))
         args = (self.dt, self._kinds, self._kinds_ptr, self._names, self._names_ptr, self._prefix, self._prefix_ptr,
-                self.net.name_rank, self._reasons, self._reasons_ptr, out, at)
+                self.net.name_rank, self._reasons, self._reasons_ptr, out, other, other_at, order)
         if parts == 1:
-            end, n_other = K.format_csv(evi, evf, 0, rows, 0, *args, other, order)
+            end, n_other = K.format_csv(evi, evf, 0, rows, len(head), *args)
             ends, n_others = np.array([end]), np.array([n_other])
         else:
             ends, n_others = np.empty(parts, dtype=np.int64), np.empty(parts, dtype=np.int64)
-            K.format_csv_chunks(evi, evf, bounds_a, starts, *args, other, order, ends, n_others)
+            K.format_csv_chunks(evi, evf, bounds_a, starts, *args, ends, n_others)
         if (ends < 0).any():
             return None
-        others = np.concatenate([other[bounds[c]:bounds[c] + n_others[c]] for c in range(parts)])
-        return out, at, list(zip(starts.tolist(), ends.tolist())), others
+        end = int(ends[0])
+        for c in range(1, parts):  # each chunk's text right after the previous one's
+            other_at[bounds[c]:bounds[c] + n_others[c]] += end - starts[c]
+            end = K.move_left(out, end, starts[c], ends[c])
+        mine = [slice(bounds[c], bounds[c] + n_others[c]) for c in range(parts)]
+        return out, end, np.concatenate([other[m] for m in mine]), np.concatenate([other_at[m] for m in mine])
 
     def _events_by_columns(self, evi: np.ndarray, evf: np.ndarray) -> list[Event]:
         """`_events`, the delay and drop details formatted in Python a column at a time."""

@@ -901,16 +901,13 @@ CSV_KINDS = (E_DELAY, E_DROP, E_DUPLICATE, E_REORDER, E_DROPS, E_DROPS_PART)  # 
 
 
 @inline
-def _put_micro(out, w, v):
-    """f"{v:.6f}" of 0 <= v < 9e9 at out[w:]; returns the position after it."""
-    k = micro_round(v)
-    w = _put_int(out, w, k // 1000000)
-    out[w] = 46
-    frac = k % 1000000
-    for d in range(6):
-        out[w + 6 - d] = 48 + frac % 10
-        frac //= 10
-    return w + 7
+def _digit_count(x):
+    """The count of decimal digits of x >= 0 (1 for 0)."""
+    m = 1
+    while x >= 10:
+        x //= 10
+        m += 1
+    return m
 
 
 @inline
@@ -955,11 +952,11 @@ def _put_drops(out, w, evi, e, names, names_ptr, name_rank, reasons, reasons_ptr
 
 @njit
 def format_csv(evi, evf, lo, hi, w, dt, kinds, kinds_ptr, names, names_ptr, prefix, prefix_ptr, name_rank, reasons,
-               reasons_ptr, out, at, other, order):
+               reasons_ptr, out, other, other_at, order):
     """The events.csv lines (rundir.write_events's, "{t:.6f},{kind},{robot},{detail}\n") of every
-    CSV_KINDS record e in lo .. hi - 1 into out from w on, as ASCII; at[e] is where record e's line
-    starts.  A record of another kind writes nothing: its index goes to other (the caller puts its line
-    in at at[e]); order is scratch, as long as the records.  kinds[kinds_ptr[k]:kinds_ptr[k + 1]] is
+    CSV_KINDS record e in lo .. hi - 1 into out from w on, as ASCII.  A record of another kind writes
+    nothing: its index goes to other[k] and the position of its line to other_at[k] (the caller puts
+    its line in there); order is scratch, as long as the records.  kinds[kinds_ptr[k]:kinds_ptr[k + 1]] is
     kind k's name, names the robots', prefix link p's "{link} seq=", reasons the node-side drop
     reasons' (none of them needs quoting).  The details: delay "{link} seq={seq} {delay:.6f}", drop
     "{link} seq={seq} loss|burst", duplicate "{link} seq={seq}", reorder "{link} seq={seq} held",
@@ -967,49 +964,88 @@ def format_csv(evi, evf, lo, hi, w, dt, kinds, kinds_ptr, names, names_ptr, pref
     others), or (-1, 0) if a time or delay is beyond micro_round's range."""
     no = 0
     e = lo
-    rows = hi
-    while e < rows:
-        at[e] = w
+    tick, tick_at, tick_len = -1, 0, 0  # the last tick whose time was written, where, its length
+    while e < hi:
         kind = evi[e, 1]
         if kind != E_DELAY and kind != E_DROP and kind != E_DUPLICATE and kind != E_REORDER and kind != E_DROPS:
             other[no] = e
+            other_at[no] = w
             no += 1
             e += 1
             continue
         t = evi[e, 0] * dt
-        if not t < 9e9 or (kind == E_DELAY and not (0.0 <= evf[e] < 9e9)):
+        v = evf[e]
+        if not t < 9e9 or (kind == E_DELAY and not (0.0 <= v < 9e9)):
             return -1, 0
-        w = _put_micro(out, w, t)
-        out[w] = 44
-        w = _put_text(out, w + 1, kinds, kinds_ptr, kind)
-        out[w] = 44
-        w = _put_text(out, w + 1, names, names_ptr, evi[e, 2])
-        out[w] = 44
-        w += 1
+        if evi[e, 0] == tick and tick_len > 0:  # the tick's time, as its previous event's line began
+            for a in range(tick_len):
+                out[w + a] = out[tick_at + a]
+        # written out by hand, as in _sends: a helper handed `out` would cost its reference count per call
+        for field in range(2 if kind == E_DELAY else 1):  # t, and the delay
+            if field == 0 and evi[e, 0] == tick and tick_len > 0:
+                w += tick_len
+                field_done = True
+            else:
+                field_done = False
+            if not field_done:
+                if field == 0:
+                    tick, tick_at = evi[e, 0], w
+                k = micro_round(t if field == 0 else v)
+                x = k // 1000000
+                m = _digit_count(x)
+                for d in range(m):
+                    out[w + m - 1 - d] = 48 + x % 10
+                    x //= 10
+                out[w + m] = 46
+                frac = k % 1000000
+                for d in range(6):
+                    out[w + m + 6 - d] = 48 + frac % 10
+                    frac //= 10
+                w += m + 7
+                if field == 0:
+                    tick_len = w - tick_at
+            if field == 0:
+                out[w] = 44
+                w += 1
+                for a in range(kinds_ptr[kind], kinds_ptr[kind + 1]):
+                    out[w] = kinds[a]
+                    w += 1
+                out[w] = 44
+                w += 1
+                r = evi[e, 2]
+                for a in range(names_ptr[r], names_ptr[r + 1]):
+                    out[w] = names[a]
+                    w += 1
+                out[w] = 44
+                w += 1
+                if kind == E_DROPS:
+                    break
+                p = evi[e, 3]
+                for a in range(prefix_ptr[p], prefix_ptr[p + 1]):
+                    out[w] = prefix[a]
+                    w += 1
+                x = evi[e, 4]
+                m = _digit_count(x)
+                for d in range(m):
+                    out[w + m - 1 - d] = 48 + x % 10
+                    x //= 10
+                w += m
+                if kind == E_DELAY:
+                    out[w] = 32
+                    w += 1
         if kind == E_DROPS:
             w, m = _put_drops(out, w, evi, e, names, names_ptr, name_rank, reasons, reasons_ptr, order)
-            out[w] = 10
-            w += 1
-            for a in range(m):
-                at[e + 1 + a] = w
-            e += 1 + m
-            continue
-        w = _put_text(out, w, prefix, prefix_ptr, evi[e, 3])
-        w = _put_int(out, w, evi[e, 4])
-        if kind == E_DELAY:
-            out[w] = 32
-            w = _put_micro(out, w + 1, evf[e])
+            e += m
         elif kind == E_DROP:
             out[w] = 32
-            w += 1
             if evi[e, 5] == 1:
-                out[w:w + 4] = LOSS_TEXT
-                w += 4
-            else:
-                out[w:w + 5] = BURST_TEXT
+                out[w + 1], out[w + 2], out[w + 3], out[w + 4] = 108, 111, 115, 115  # loss
                 w += 5
+            else:
+                out[w + 1], out[w + 2], out[w + 3], out[w + 4], out[w + 5] = 98, 117, 114, 115, 116  # burst
+                w += 6
         elif kind == E_REORDER:
-            out[w:w + 5] = HELD_TEXT
+            out[w], out[w + 1], out[w + 2], out[w + 3], out[w + 4] = 32, 104, 101, 108, 100  # " held"
             w += 5
         out[w] = 10
         w += 1
@@ -1019,17 +1055,20 @@ def format_csv(evi, evf, lo, hi, w, dt, kinds, kinds_ptr, names, names_ptr, pref
 
 @parallel_njit
 def format_csv_chunks(evi, evf, bounds, starts, dt, kinds, kinds_ptr, names, names_ptr, prefix, prefix_ptr, name_rank,
-                      reasons, reasons_ptr, out, at, other, order, ends, n_other):
+                      reasons, reasons_ptr, out, other, other_at, order, ends, n_other):
     """`format_csv` of the records bounds[c] .. bounds[c + 1] - 1 from out[starts[c]] on, each chunk c on
     its own thread (no chunk starts inside a messages_dropped record's parts): ends[c] and n_other[c]
-    are what format_csv returned for it, its others at other[bounds[c]:]."""
+    are what format_csv returned for it, its others at other[bounds[c]:], other_at[bounds[c]:]."""
     for c in prange(bounds.shape[0] - 1):
         lo, hi = bounds[c], bounds[c + 1]
         ends[c], n_other[c] = format_csv(evi, evf, lo, hi, starts[c], dt, kinds, kinds_ptr, names, names_ptr, prefix,
-                                         prefix_ptr, name_rank, reasons, reasons_ptr, out, at, other[lo:hi],
-                                         order[lo:hi])
+                                         prefix_ptr, name_rank, reasons, reasons_ptr, out, other[lo:hi],
+                                         other_at[lo:hi], order[lo:hi])
 
 
-LOSS_TEXT = np.frombuffer(b"loss", dtype=np.uint8)
-BURST_TEXT = np.frombuffer(b"burst", dtype=np.uint8)
-HELD_TEXT = np.frombuffer(b" held", dtype=np.uint8)
+@njit
+def move_left(out, to, lo, hi):
+    """out[lo:hi] moved to out[to:] (to <= lo: byte by byte forward is right); returns the end there."""
+    for a in range(hi - lo):
+        out[to + a] = out[lo + a]
+    return to + hi - lo

@@ -72,7 +72,7 @@ def write_events(d: Path, events: Iterable[tuple[float, str, str, str]]) -> None
             w.writerow((f"{t:.6f}", kind, robot, detail))
 
 
-def write_events_csv(d: Path, data: bytes) -> None:
+def write_events_csv(d: Path, data: bytes | memoryview) -> None:
     """events.csv from its content, as `write_events` would write it (the compiled netsim's `events_csv`)."""
     (d / "events.csv").write_bytes(data)
 
