@@ -24,7 +24,10 @@ when an in-flight pool or the event buffer might overflow during the next tick; 
 them and calls again.
 
 Speed: `run_ticks` calls one function per phase (3 and 4 over the whole fleet) with the arrays
-as plain arguments.  An array reached through a tuple, or handed to a helper (even one numba
+as plain arguments; phase 4 is three calls, `_rows` (drops reports, Laplacian rows), the RK4 of
+every robot (`_rk4_parallel` over the cores, or `_rk4_serial`: the same floats) and `_sends` (the
+rows' events and the messages, in robot order).  events.csv's text comes straight from the records
+(`format_csv`).  An array reached through a tuple, or handed to a helper (even one numba
 inlines), costs an atomic reference count increment and decrement where it is used; inside the
 loops over robots and messages those were most of the time (8 us per robot-step, against about
 1.3 us now, near the ideal kernel's RK4 alone).
