@@ -21,6 +21,11 @@ import numpy as np
 
 from agent.jit import cache_dir, compile_laws
 
+# OpenMP's threads (numba's threading layer here) wait for the next parallel loop asleep, not spinning:
+# on a shared machine a spinning worker takes the core from the very thread it waits for (measured on
+# these 2 cores at load ~10: the RK4 phase of a 256-robot tick 17-30 x slower on two threads than on
+# one with the default spin, 3000 spins 1.7 x, asleep 1.0 x).  Read when OpenMP is first loaded.
+os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 numba = compile_laws()
 if numba is None:  # pragma: no cover - numba is a dependency
     raise ImportError("sim.engine.kernel needs numba")
@@ -211,10 +216,10 @@ def cached() -> bool:
 PARALLEL_MIN_ROBOTS = 1000  # below this a second thread gains little, and loses much on a busy machine
 
 
-def threads_for(n_robots: int) -> int:
-    """Threads the kernel uses for a fleet of n_robots: one for small fleets, else $PATHSYNC_JIT_THREADS
-    (a sweep's worker processes set 1), else numba's default (every core)."""
-    if n_robots < PARALLEL_MIN_ROBOTS:
+def threads_for(n_robots: int, min_robots: int = PARALLEL_MIN_ROBOTS) -> int:
+    """Threads a kernel uses for a fleet of n_robots: one for fleets under min_robots, else
+    $PATHSYNC_JIT_THREADS (a sweep's worker processes set 1), else numba's default (every core)."""
+    if n_robots < min_robots:
         return 1
     env = os.environ.get("PATHSYNC_JIT_THREADS", "")
     default = numba.config.NUMBA_NUM_THREADS
