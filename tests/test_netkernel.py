@@ -24,7 +24,7 @@ from hypothesis import strategies as st
 
 from agent import node
 from sim.scenario.faults import parse_faults
-from sim.engine import netkernel
+from sim.engine import eventtext, netkernel
 from sim.engine.netcompiled import simulate_compiled
 from sim.engine.netsim import simulate_network
 from sim.runs import robot_counts, run_netsim
@@ -219,9 +219,9 @@ def test_micro_round_is_the_six_decimals_of_python():
     rng = np.random.default_rng(7)
     values = np.concatenate([rng.uniform(0.0, 1.0, 20000), 10.0 ** rng.uniform(-9.0, 9.9, 20000),
                              np.arange(1, 4000) / 128.0, (np.arange(4000) + 0.5) / 1e6, [0.0, 5e-7, 1.5e-6, 2.5e-6]])
-    text = [f"{k // 1000000}.{k % 1000000:06d}" for k in (netkernel.micro_round(v) for v in values)]
+    text = [f"{k // 1000000}.{k % 1000000:06d}" for k in (eventtext.micro_round(v) for v in values)]
     assert text == [f"{v:.6f}" for v in values]
-    assert (netkernel.micro_round(1 / 128), netkernel.micro_round(3 / 128)) == (7812, 23438)
+    assert (eventtext.micro_round(1 / 128), eventtext.micro_round(3 / 128)) == (7812, 23438)
 
 
 def test_the_kernel_formatted_events_are_the_column_decoded_ones():

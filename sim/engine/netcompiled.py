@@ -60,7 +60,7 @@ class CompiledResult:
 
     def events_csv(self) -> bytes | memoryview:
         """events.csv's content, byte for byte as rundir.write_events writes `events`, straight from the
-        records (the common kinds formatted by the kernel's `format_csv`: no Python object per event);
+        records (the common kinds formatted by `eventtext.format_csv`: no Python object per event);
         bytes-like (a view of the kernel's text when no line of Python's is put in)."""
         return self.to_csv(*self.records)
 
@@ -178,10 +178,11 @@ def _grown(a: np.ndarray, used: int, rows: int) -> np.ndarray:
 class CompiledNetSim:
     def __init__(self, sc: Scenario, schedule: FaultSchedule, *, seed: int | None = None,
                  options: NodeOptions | None = None) -> None:
-        from sim.engine import netkernel as K
+        from sim.engine import eventtext, netkernel as K
         from sim.engine.kernel import fleet_arrays
 
         self.K = K
+        self.T = eventtext
         self.parallel: bool | None = None  # the RK4 phase on all threads (True), one (False), or whichever is faster
         self._csv_threads = 1  # the threads the last run found faster, for formatting events.csv
         self.sc, self.schedule = sc, schedule
@@ -406,7 +407,7 @@ class CompiledNetSim:
         """The kernel's records as the reference's (t, kind, robot, detail), in record order.
 
         The details of the two kinds of nearly every record (a delay per delayed copy, a drop per
-        lost message) are written by the kernel's `format_details` as one text; the rest are
+        lost message) are written by `eventtext.format_details` as one text; the rest are
         decoded record by record."""
         K = self.K
         kind = evi[:, 1]
@@ -414,7 +415,7 @@ class CompiledNetSim:
         if self._prefix is None or (delays.size and not delays.max() < 9e9):  # beyond micro_round's range
             return self._events_by_columns(evi, evf)
         out = np.empty(evi.shape[0] * (self._prefix_max + 48) + 1, dtype=np.uint8)
-        written = K.format_details(evi, evf, self._prefix, self._prefix_ptr, out)
+        written = self.T.format_details(evi, evf, self._prefix, self._prefix_ptr, out)
         details = out[:written].tobytes().decode().split("\n")  # one more, after the last newline: zip drops it
         collecting = gc.isenabled()
         gc.disable()  # a tuple per event: the cyclic collector would walk them all again and again
@@ -437,7 +438,7 @@ class CompiledNetSim:
         return events
 
     def _events_csv(self, evi: np.ndarray, evf: np.ndarray) -> memoryview | bytes:
-        """events.csv's bytes: the kernel's `format_csv` lines of the delay, drop, duplicate, reorder and
+        """events.csv's bytes: `eventtext.format_csv` lines of the delay, drop, duplicate, reorder and
         messages_dropped records (in chunks over the cores when the kernel's RK4 ran faster so), the
         lines of the others (`_others`, csv.writer) put in at their places."""
         lines = self._format(evi, evf) if self._csv_ok else None
@@ -475,17 +476,17 @@ class CompiledNetSim:
         args = (self.dt, self._kinds, self._kinds_ptr, self._names, self._names_ptr, self._prefix, self._prefix_ptr,
                 self.net.name_rank, self._reasons, self._reasons_ptr, out, other, other_at, order)
         if parts == 1:
-            end, n_other = K.format_csv(evi, evf, 0, rows, len(head), *args)
+            end, n_other = self.T.format_csv(evi, evf, 0, rows, len(head), *args)
             ends, n_others = np.array([end]), np.array([n_other])
         else:
             ends, n_others = np.empty(parts, dtype=np.int64), np.empty(parts, dtype=np.int64)
-            K.format_csv_chunks(evi, evf, bounds_a, starts, *args, ends, n_others)
+            self.T.format_csv_chunks(evi, evf, bounds_a, starts, *args, ends, n_others)
         if (ends < 0).any():
             return None
         end = int(ends[0])
         for c in range(1, parts):  # each chunk's text right after the previous one's
             other_at[bounds[c]:bounds[c] + n_others[c]] += end - starts[c]
-            end = K.move_left(out, end, starts[c], ends[c])
+            end = self.T.move_left(out, end, starts[c], ends[c])
         mine = [slice(bounds[c], bounds[c] + n_others[c]) for c in range(parts)]
         return out, end, np.concatenate([other[m] for m in mine]), np.concatenate([other_at[m] for m in mine])
 
