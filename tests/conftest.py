@@ -6,26 +6,11 @@ from hypothesis import HealthCheck, settings
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-import lanes  # noqa: E402
 from fleetutil import Procs  # noqa: E402
 
-# the numeric lane shares the CPU with the fleets (tests/lanes.py): no per-example deadline
+# no per-example deadline: a shared 2-core machine makes any example's time a matter of luck
 settings.register_profile("suite", deadline=None, suppress_health_check=[HealthCheck.too_slow])
 settings.load_profile("suite")
-
-
-def pytest_configure(config):
-    lanes.lower_priority_if_numeric_worker()
-
-
-def pytest_collection_modifyitems(config, items):
-    lanes.mark_lanes(items)
-
-
-def pytest_xdist_make_scheduler(config, log):
-    if config.getvalue("dist") == "loadgroup":
-        return lanes.make_scheduler(config, log)
-    return None
 
 
 @pytest.fixture(scope="session")
