@@ -3,12 +3,12 @@
     python bench/agent_tick.py [--scenario scenarios/paper.toml] [--robot r1] [--ticks 5000] [--quick]
 
 A tick is one RK4 step of the robot's closed loop on floats (four evaluations of
-agent.closedloop.closed_loop through `evaluate`), the vd-range check, the s message
+agent.closedloop.closed_loop through `rates_one`, as RobotNode.step calls it), the vd-range check, the s message
 encoded and handed to the publish function, and every `telemetry_every` ticks a
 telemetry sample.  The publish functions here only count bytes: no Zenoh, no asyncio,
 so this is the controller's own cost per tick.  The robot holds one fresh message from
 each neighbour, as in a running fleet.  Prints the figures, then one JSON line
-{"tick_us": ..., "evaluate_us": ...}.
+{"tick_us": ..., "rates_us": ...} (rates_us: one `rates_one`, the closed loop alone).
 """
 
 from __future__ import annotations
@@ -21,7 +21,7 @@ import time
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
-from agent.closedloop import evaluate  # noqa: E402
+from agent.closedloop import rates_one  # noqa: E402
 from agent.messages import SMessage  # noqa: E402
 from agent.node import RobotNode  # noqa: E402
 from sim.scenario import load_scenario  # noqa: E402
@@ -60,16 +60,16 @@ def main() -> None:
     run_ticks(50)
     tick = best_of(run_ticks, 5, ticks)
     deg, nsum = node.neighbour_information(n[0] * sc.dt_s)
-    y = node.state
+    y = tuple(node.state.tolist())
 
     def run_evals(k: int) -> None:
         for _ in range(k):
-            evaluate(y, node.path, sc.gains, node.coord, float(deg), nsum)
+            rates_one(y, node.path, sc.gains, node.coord, float(deg), nsum)
 
     ev = best_of(run_evals, 5, 4 * ticks)
-    print(f"robot {rid} of {sc.name}: {tick * 1e6:.1f} us per control tick, {ev * 1e6:.1f} us per evaluate "
+    print(f"robot {rid} of {sc.name}: {tick * 1e6:.1f} us per control tick, {ev * 1e6:.1f} us per rates_one "
           f"(4 per tick); path {type(node.path.path).__name__}, {deg} neighbours")
-    print(json.dumps({"tick_us": round(tick * 1e6, 2), "evaluate_us": round(ev * 1e6, 2)}))
+    print(json.dumps({"tick_us": round(tick * 1e6, 2), "rates_us": round(ev * 1e6, 2)}))
 
 
 if __name__ == "__main__":
