@@ -13,6 +13,19 @@ settings.register_profile("suite", deadline=None, suppress_health_check=[HealthC
 settings.load_profile("suite")
 
 
+# Tests that run robots in real time (a fleet, an agent, a router): they need the cores to themselves,
+# so the README's test command runs them alone, one at a time, after the rest (`-m fleet`), and only
+# the rest in two processes (`-m "not fleet" -n 2`).  A test is one if it takes `procs` or lives in
+# one of these modules (whose fleets are started otherwise).
+FLEET_MODULES = frozenset({"test_dashboard", "test_live", "test_forkserver"})
+
+
+def pytest_collection_modifyitems(config, items):
+    for item in items:
+        if "procs" in getattr(item, "fixturenames", ()) or item.module.__name__ in FLEET_MODULES:
+            item.add_marker(pytest.mark.fleet)
+
+
 @pytest.fixture(scope="session")
 def compiled_kernel():
     """The ideal simulator's compiled kernel, compiled into numba's disk cache once per session (~10 s
