@@ -252,14 +252,36 @@ def judge_run(sc: Scenario, time_scale: float, recorded: Mapping[str, Sequence[M
     largest lag `LagWatch` saw of each robot (None: not watched)."""
     windows = windows if windows is not None else robot_windows(sc, duration_s)
     latest = latest or {}
-    rp = record_period_s(sc)
-    every = sc.record_every
     faulted = {r for r, w in windows.items() if math.isfinite(w.faulted_from_s)}
-    reasons: list[str] = []
-    per_robot: dict[str, dict[str, Any]] = {}
     samples = {r: merged(recorded.get(r, ()), latest.get(r)) for r in sc.robot_ids}
+    reasons = _kept_up(sc, time_scale, max_lag_wall_s, interrupted)
+    per_robot, deadline_reasons = _deadlines(sc, samples, max_lag_wall_s)
+    links, not_judged, link_reasons = _links(sc, samples, faulted)
+    none, telemetry_reasons = _telemetry(sc, recorded, windows, faulted, per_robot)
+    reasons += deadline_reasons + link_reasons + telemetry_reasons
+    judged = [v for v in links.values() if v is not None]
+    numbers = {
+        "time_scale": time_scale,
+        "interrupted": interrupted,
+        "limits": {"max_lag_wall_s": MAX_LAG_WALL_S, "max_deadline_miss_fraction": MAX_DEADLINE_MISS_FRACTION,
+                   "min_received_fraction": MIN_RECEIVED_FRACTION, "min_telemetry_fraction": MIN_TELEMETRY_FRACTION,
+                   "telemetry_end_slack_s": TELEMETRY_END_SLACK * record_period_s(sc)},
+        "max_lag_wall_s": None if max_lag_wall_s is None else max(max_lag_wall_s.values(), default=0.0),
+        "deadline_miss_fraction_max": max((p["deadline_miss_fraction"] for p in per_robot.values()
+                                           if p["deadline_miss_fraction"] is not None), default=None),
+        "received_fraction_min": min(judged, default=None),
+        "links_not_judged": not_judged or sorted(k for k, v in links.items() if v is None),
+        "robots_without_telemetry": none,
+        "received_fraction": links,
+        "robots": per_robot,
+    }
+    return RealtimeVerdict(not reasons, tuple(reasons), numbers)
 
-    # kept up with wall time x K
+
+def _kept_up(sc: Scenario, time_scale: float, max_lag_wall_s: Mapping[str, float] | None,
+             interrupted: str | None) -> list[str]:
+    """Kept up with wall time x K: the largest lag the monitor saw of each robot."""
+    reasons = []
     if max_lag_wall_s is not None:
         behind = sorted((r for r in sc.robot_ids if max_lag_wall_s.get(r, 0.0) > MAX_LAG_WALL_S),
                         key=lambda r: -max_lag_wall_s[r])
@@ -269,9 +291,15 @@ def judge_run(sc: Scenario, time_scale: float, recorded: Mapping[str, Sequence[M
                            f"{max_lag_wall_s[behind[0]]:.2f} s)")
     if interrupted == OVERRAN:
         reasons.append("the agents overran their duration: their loops ended well after epoch + duration / K")
+    return reasons
 
-    # deadlines, from each robot's last counters (summed across restarts)
-    missing_counters, over = [], []
+
+def _deadlines(sc: Scenario, samples: Mapping[str, Sequence[Mapping[str, Any]]],
+               max_lag_wall_s: Mapping[str, float] | None) -> tuple[dict[str, dict[str, Any]], list[str]]:
+    """Deadline misses, from each robot's last counters (summed across restarts): the per-robot
+    numbers, and the reasons."""
+    per_robot: dict[str, dict[str, Any]] = {}
+    missing_counters, over, reasons = [], [], []
     for r in sc.robot_ids:
         _, ticks = cumulative(samples[r], "ticks")
         _, misses = cumulative(samples[r], "deadline_misses")
@@ -294,36 +322,43 @@ def judge_run(sc: Scenario, time_scale: float, recorded: Mapping[str, Sequence[M
                        f"by its last telemetry sample at t = {w['counters_t_s']:g} s)")
     if missing_counters:
         reasons.append(f"no counters at all from {len(missing_counters)} robots ({_some(missing_counters)})")
+    return per_robot, reasons
 
-    # messages, per directed link sender -> receiver
+
+def _links(sc: Scenario, samples: Mapping[str, Sequence[Mapping[str, Any]]],
+           faulted: set[str]) -> tuple[dict[str, float | None], str, list[str]]:
+    """Messages, per directed link sender -> receiver: the received fraction of each (None: not
+    judged), why no link was judged (or ""), and the reasons."""
     links: dict[str, float | None] = {}
     low: list[tuple[float, str, float, float]] = []
-    not_judged = ""
     if sc.faults is not None and sc.faults.has_link_faults:
-        not_judged = "the scenario injects link faults"
-    else:
-        for i in sc.robot_ids:
-            for j in sc.topology.neighbours(i):
-                name = f"{j}->{i}"
-                if i in faulted or j in faulted:
-                    links[name] = None
-                    continue
-                got = link_fraction(samples[i], j, samples[j])
-                if got is None or got[1] < MIN_PUBLISHED_TO_JUDGE:
-                    links[name] = None
-                    continue
-                frac = min(1.0, got[0] / got[1])
-                links[name] = frac
-                if frac < MIN_RECEIVED_FRACTION:
-                    low.append((frac, name, got[0], got[1]))
-    if low:
-        frac, name, got, sent = min(low)
-        reasons.append(f"messages lost: {len(low)} of {len(links)} links received less than "
+        return links, "the scenario injects link faults", []
+    for i in sc.robot_ids:
+        for j in sc.topology.neighbours(i):
+            name = f"{j}->{i}"
+            got = None if i in faulted or j in faulted else link_fraction(samples[i], j, samples[j])
+            if got is None or got[1] < MIN_PUBLISHED_TO_JUDGE:
+                links[name] = None
+                continue
+            frac = min(1.0, got[0] / got[1])
+            links[name] = frac
+            if frac < MIN_RECEIVED_FRACTION:
+                low.append((frac, name, got[0], got[1]))
+    if not low:
+        return links, "", []
+    frac, name, got, sent = min(low)
+    return links, "", [f"messages lost: {len(low)} of {len(links)} links received less than "
                        f"{100 * MIN_RECEIVED_FRACTION:g} % of what the sender published (worst {name}: "
-                       f"{got:.0f} of {sent:.0f}, {100 * frac:.1f} %)")
+                       f"{got:.0f} of {sent:.0f}, {100 * frac:.1f} %)"]
 
-    # telemetry in the recording, to the end of each robot's run
-    none, short, sparse = [], [], []
+
+def _telemetry(sc: Scenario, recorded: Mapping[str, Sequence[Mapping[str, Any]]],
+               windows: Mapping[str, RobotWindow], faulted: set[str],
+               per_robot: dict[str, dict[str, Any]]) -> tuple[list[str], list[str]]:
+    """Telemetry in the recording, to the end of each robot's run: fills per_robot's telemetry
+    numbers; returns the robots without any, and the reasons."""
+    rp, every = record_period_s(sc), sc.record_every
+    none, short, sparse, reasons = [], [], [], []
     for r in sc.robot_ids:
         w = windows[r]
         ts = sorted(t for t in (sample_t(m) for m in recorded.get(r, ())) if t is not None)
@@ -335,8 +370,7 @@ def judge_run(sc: Scenario, time_scale: float, recorded: Mapping[str, Sequence[M
         per_robot[r].update(telemetry_recorded=len(ts), telemetry_expected=expected, telemetry_last_t_s=last)
         if not ts:
             none.append(r)
-            continue
-        if last < n_last * every * sc.dt_s - TELEMETRY_END_SLACK * rp - 1e-9:
+        elif last < n_last * every * sc.dt_s - TELEMETRY_END_SLACK * rp - 1e-9:
             short.append(r)
         elif (expected and r not in faulted  # a crashed or paused robot sends nothing while it is down
               and len(set(round(t / rp) for t in ts)) < MIN_TELEMETRY_FRACTION * expected):
@@ -353,24 +387,7 @@ def judge_run(sc: Scenario, time_scale: float, recorded: Mapping[str, Sequence[M
         p = per_robot[worst]
         reasons.append(f"telemetry: the recording holds less than {100 * MIN_TELEMETRY_FRACTION:g} % of the samples "
                        f"of {len(sparse)} robots (worst {worst}: {p['telemetry_recorded']} of {p['telemetry_expected']})")
-
-    judged = [v for v in links.values() if v is not None]
-    numbers = {
-        "time_scale": time_scale,
-        "interrupted": interrupted,
-        "limits": {"max_lag_wall_s": MAX_LAG_WALL_S, "max_deadline_miss_fraction": MAX_DEADLINE_MISS_FRACTION,
-                   "min_received_fraction": MIN_RECEIVED_FRACTION, "min_telemetry_fraction": MIN_TELEMETRY_FRACTION,
-                   "telemetry_end_slack_s": TELEMETRY_END_SLACK * rp},
-        "max_lag_wall_s": None if max_lag_wall_s is None else max(max_lag_wall_s.values(), default=0.0),
-        "deadline_miss_fraction_max": max((p["deadline_miss_fraction"] for p in per_robot.values()
-                                           if p["deadline_miss_fraction"] is not None), default=None),
-        "received_fraction_min": min(judged, default=None),
-        "links_not_judged": not_judged or sorted(k for k, v in links.items() if v is None),
-        "robots_without_telemetry": none,
-        "received_fraction": links,
-        "robots": per_robot,
-    }
-    return RealtimeVerdict(not reasons, tuple(reasons), numbers)
+    return none, reasons
 
 
 def verdict_lines(realtime: Mapping[str, Any]) -> list[str]:
