@@ -45,6 +45,10 @@ S_MARGIN_M = 1.0
 # check one message with a huge seq would make every later genuine message a "replay".
 FUTURE_TOLERANCE_S = 0.5
 DROP_REPORT_S = 1.0  # drops are reported as one event per this much simulated time, not one per message
+# the histogram of the age of a neighbour's s at its use: every age of this many ticks or more is
+# counted in this last bin, so that a neighbour that stays silent (held, without failure detection)
+# does not add a bin a tick to every telemetry sample
+AGE_MAX_TICKS = 1000
 
 
 @dataclass(frozen=True)
@@ -84,7 +88,7 @@ class Counters:
     published: int = 0
     drops: Counter = field(default_factory=Counter)
     rx: Counter = field(default_factory=Counter)
-    age: Counter = field(default_factory=Counter)  # age in ticks of each neighbour's s at its use in (13)
+    age: Counter = field(default_factory=Counter)  # age in ticks of each neighbour's s at its use in (13), to AGE_MAX_TICKS
     send_intervals: Counter = field(default_factory=Counter)  # ticks between two consecutive s sent
 
 
@@ -207,7 +211,7 @@ class RobotNode:
         to t at the nominal rate va_hat (the rate of every gamma on the synchronised manifold)."""
         held = [nb for nb in self.neighbours.values() if nb.last is not None and self._in_row(nb, t)]
         for nb in held:
-            self.count.age[round((t - nb.last.t) / self.cfg.dt_s)] += 1  # type: ignore[union-attr]
+            self.count.age[min(AGE_MAX_TICKS, round((t - nb.last.t) / self.cfg.dt_s))] += 1  # type: ignore[union-attr]
         total = math.fsum(nb.gamma() for nb in held)
         if self.compensate:
             va = self.cfg.speed.va_hat

@@ -158,3 +158,17 @@ def test_drops_become_one_event_per_second_by_sender_and_reason():
     n.step(400)
     assert [e for e in events if e[1] == "messages_dropped"][-1][3] == "r2: not_msgpack=99; r4: non_finite=99"
     assert dict(n.count.drops) == {"not_msgpack": 300, "non_finite": 300}
+
+
+def test_a_silent_neighbour_fills_the_last_age_bin_not_a_bin_a_tick():
+    from agent.node import AGE_MAX_TICKS
+
+    n = node()  # the paper's law: no failure detection, a silent neighbour's last value is held
+    dt = n.cfg.dt_s
+    assert n.receive("r2", SMessage("r2", 1, 0.0, 0.0).encode(), 0.0) is None
+    ticks = AGE_MAX_TICKS + 500
+    for k in range(ticks):
+        n.neighbour_information(k * dt)
+    assert max(n.count.age) == AGE_MAX_TICKS
+    assert len(n.count.age) == AGE_MAX_TICKS + 1 and n.count.age[AGE_MAX_TICKS] == 500
+    assert sum(n.count.age.values()) == ticks
