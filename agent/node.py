@@ -31,6 +31,7 @@ import numpy as np
 
 from agent.closedloop import S, Coordination, Evaluation, Laws, evaluation_of, rates_one
 from agent.comm import should_send
+from agent.jittick import compiled_tick
 from agent.config import RobotConfig
 from agent.messages import Drop, SMessage, decode_s
 from agent.record import RECORD_COLUMNS, record_values
@@ -114,6 +115,9 @@ class RobotNode:
         self.sent_s = 0.0  # the last s sent, at tick sent_n (-1: none yet)
         self.sent_n = -1
         self.predict_rate_mps = config.lam * config.speed.va_hat  # ds/dt of the neighbours' predictor
+        # the tick compiled by numba, if the fork server loaded it (agent.jittick, opt-in: within 1e-12 of
+        # the float tick, not bit-identical); else None and the float tick
+        self.compiled = compiled_tick(config)
 
     # -- receive path --------------------------------------------------------------------------
     def receive(self, sender: str, payload: bytes, now_s: float) -> Drop | None:
@@ -228,14 +232,11 @@ class RobotNode:
         self.degree = degree
         deg_f = float(degree)
 
-        path, gains, coord = self.path, self.cfg.gains, self.coord
-
-        def rhs(y: tuple[float, ...]) -> tuple[tuple[float, ...], Laws]:
-            q = rates_one(y, path, gains, coord, deg_f, nsum)
-            return q[:6], q
-
-        # on floats: the same bits as agent.closedloop.evaluate and agent.rk4.rk4_step on the state array
-        y_tuple, q1 = rk4_step_floats(rhs, tuple(self.state.tolist()), dt)
+        if self.compiled is not None:
+            tick, (params, gains, coord) = self.compiled
+            y_tuple, q1 = tick(params, *self.state.tolist(), gains, coord, deg_f, nsum, dt)
+        else:
+            y_tuple, q1 = self._step_floats(deg_f, nsum, dt)
         y_next, ev = np.array(y_tuple), evaluation_of(q1)
         self.count.ticks += 1
         if outside_limits(ev.vd, self.cfg.speed.vmin_mps, self.cfg.speed.vmax_mps):
@@ -247,6 +248,16 @@ class RobotNode:
         if self._send_due(n + 1, float(y_next[S])):
             self._send(n + 1, float(y_next[S]))
         return ev
+
+    def _step_floats(self, deg_f: float, nsum: float, dt: float) -> tuple[tuple[float, ...], Laws]:
+        path, gains, coord = self.path, self.cfg.gains, self.coord
+
+        def rhs(y: tuple[float, ...]) -> tuple[tuple[float, ...], Laws]:
+            q = rates_one(y, path, gains, coord, deg_f, nsum)
+            return q[:6], q
+
+        # on floats: the same bits as agent.closedloop.evaluate and agent.rk4.rk4_step on the state array
+        return rk4_step_floats(rhs, tuple(self.state.tolist()), dt)
 
     def _send_due(self, n: int, s: float) -> bool:
         """Whether s(n dt) is to be sent (periodic: every publish_every ticks; event: agent.comm)."""

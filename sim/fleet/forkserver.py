@@ -143,8 +143,26 @@ def _warm(argv: list[str]) -> None:
 
         try:
             preload_scenario(argv[4])
+            _prepare_tick(argv[4])
         except Exception:  # whatever is wrong with it, the robot will say (and its fork must not fail)
             pass
+
+
+_TICKS_PREPARED: set[str] = set()
+
+
+def _prepare_tick(scenario: str) -> None:
+    """With PATHSYNC_JIT_TICK=1: the compiled tick of the scenario's robots, loaded here before the fork
+    (agent.jittick), once per scenario file."""
+    from agent import jittick
+
+    if not jittick.enabled() or scenario in _TICKS_PREPARED:
+        return
+    _TICKS_PREPARED.add(scenario)
+    from sim.scenario import load_scenario
+
+    sc = load_scenario(scenario)
+    jittick.prepare(sc.robot_config(rid) for rid in sc.robot_ids)
 
 
 def _fork(req: dict[str, Any], fd: int, launcher: int) -> dict[str, Any]:
