@@ -8,7 +8,8 @@ encoded and handed to the publish function, and every `telemetry_every` ticks a
 telemetry sample.  The publish functions here only count bytes: no Zenoh, no asyncio,
 so this is the controller's own cost per tick.  The robot holds one fresh message from
 each neighbour, as in a running fleet.  Prints the figures, then one JSON line
-{"tick_us": ..., "rates_us": ...} (rates_us: one `rates_one`, the closed loop alone).
+{"tick_us": ..., "rates_us": ..., "compiled": ...} (rates_us: one `rates_one`, the closed loop alone;
+compiled: whether the tick was agent.jittick's, which PATHSYNC_JIT_TICK=1 asks for).
 """
 
 from __future__ import annotations
@@ -21,6 +22,7 @@ import time
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
+from agent import jittick  # noqa: E402
 from agent.closedloop import rates_one  # noqa: E402
 from agent.messages import SMessage  # noqa: E402
 from agent.node import RobotNode  # noqa: E402
@@ -47,6 +49,7 @@ def main() -> None:
     sc = load_scenario(args.scenario)
     rid = args.robot or sc.robot_ids[0]
     sent = [0]
+    jittick.prepare([sc.robot_config(rid)])  # only with PATHSYNC_JIT_TICK=1, as the fork server does
     node = RobotNode(sc.robot_config(rid), lambda b: sent.__setitem__(0, sent[0] + len(b)), lambda b: None)
     for j in sc.topology.neighbours(rid):
         node.receive(j, SMessage(j, 1, sc.robot(j).initial.s0, 0.0).encode(), 0.0)
@@ -68,8 +71,10 @@ def main() -> None:
 
     ev = best_of(run_evals, 5, 4 * ticks)
     print(f"robot {rid} of {sc.name}: {tick * 1e6:.1f} us per control tick, {ev * 1e6:.1f} us per rates_one "
-          f"(4 per tick); path {type(node.path.path).__name__}, {deg} neighbours")
-    print(json.dumps({"tick_us": round(tick * 1e6, 2), "rates_us": round(ev * 1e6, 2)}))
+          f"(4 per tick); path {type(node.path.path).__name__}, {deg} neighbours; "
+          f"{'compiled' if node.compiled is not None else 'float'} tick")
+    print(json.dumps({"tick_us": round(tick * 1e6, 2), "rates_us": round(ev * 1e6, 2),
+                      "compiled": node.compiled is not None}))
 
 
 if __name__ == "__main__":
