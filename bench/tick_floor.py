@@ -154,11 +154,11 @@ def cpu_of(pids: list[int]) -> tuple[int, dict[str, int]]:
 def run_one(n: int, mode: str, endpoint: str, args, helpers: dict[str, int]) -> dict:
     dt = 1.0 / args.hz
     ticks = int(round((args.warmup + args.duration + 0.5) * args.hz))
+    t_fork = time.time()
     pids, ready_r, go_w, out_r = start_fleet(n, mode, endpoint, ticks, dt, args.stagger)
     try:
-        t_ready = time.time()
         read_exactly(ready_r, n, 60 + n)
-        startup_s = time.time() - t_ready
+        startup_s = time.time() - t_fork  # the first fork to the last session's subscriptions
         epoch = time.time() + 0.5
         os.write(go_w, struct.pack("d", epoch) * n)
         time.sleep(max(0.0, epoch + args.warmup - time.time()))
