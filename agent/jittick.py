@@ -95,6 +95,22 @@ def _arguments(config: RobotConfig) -> tuple:
             Coordination(config.lam, config.phi, config.speed.va_hat, config.speed.vb_hat))
 
 
+def _load() -> object:
+    if "tick" not in _state:
+        from agent.jit import compile_laws
+
+        numba = compile_laws()
+        _state["tick"] = None if numba is None else _build(numba)
+    return _state["tick"]
+
+
+def before_fork() -> None:
+    """The fork server's hook (sim.fleet.forkserver PRELOAD): with PATHSYNC_JIT_TICK=1, import numba and
+    make the tick's dispatcher at the server's start, before the first robot is asked for."""
+    if enabled():
+        _load()
+
+
 def prepare(configs: Iterable[RobotConfig]) -> bool:
     """Compile (or load from numba's disk cache) the tick for the robots of `configs`, with the
     argument types they will call it with; after this, the tick compiles nothing more in this process
@@ -102,12 +118,7 @@ def prepare(configs: Iterable[RobotConfig]) -> bool:
     compiled tick is available."""
     if not enabled():
         return False
-    if "tick" not in _state:
-        from agent.jit import compile_laws
-
-        numba = compile_laws()
-        _state["tick"] = None if numba is None else _build(numba)
-    tick = _state["tick"]
+    tick = _load()
     if tick is None:
         return False
     tick.disable_compile(False)

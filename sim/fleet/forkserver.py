@@ -55,7 +55,7 @@ def become_subreaper(on: bool = True) -> None:
 
 
 # what a robot process imports (numpy, msgpack, asyncio, zenoh, the node and its laws, the command line)
-PRELOAD = ("zenoh", "agent.process", "sim.scenario", "sim.fleet.commands", "sim.cli")
+PRELOAD = ("zenoh", "agent.process", "sim.scenario", "sim.fleet.commands", "sim.cli", "agent.jittick")
 
 
 def server_command(fd: int, preload: tuple[str, ...] = PRELOAD) -> list[str]:
@@ -162,7 +162,11 @@ def _prepare_tick(scenario: str) -> None:
     from sim.scenario import load_scenario
 
     sc = load_scenario(scenario)
-    jittick.prepare(sc.robot_config(rid) for rid in sc.robot_ids)
+    if jittick.prepare(sc.robot_config(rid) for rid in sc.robot_ids):
+        import gc
+
+        gc.collect()
+        gc.freeze()  # numba's objects too: a robot's collections must not write to (un-share) their pages
 
 
 def _fork(req: dict[str, Any], fd: int, launcher: int) -> dict[str, Any]:
