@@ -60,6 +60,15 @@ def machine() -> str:
     return f"{os.cpu_count()} cpus, {model or platform.processor()}"
 
 
+def main_thread_s(pid: int) -> float:
+    """CPU seconds of pid's main thread (schedstat: exact, kernel time included); 0 if gone."""
+    try:
+        with open(f"/proc/{pid}/task/{pid}/schedstat") as fh:
+            return int(fh.read().split()[0]) / 1e9
+    except (OSError, ValueError, IndexError):
+        return 0.0
+
+
 def tree(root: int) -> list[int]:
     out, todo = [], [root]
     while todo:
@@ -137,7 +146,7 @@ def run_one(n: int, duration_s: float, mode: str, workdir: Path, extra: list[str
     t0 = time.time()
     launcher = subprocess.Popen(cmd, cwd=REPO, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
                                 start_new_session=True)
-    samples: dict[int, list[tuple[float, float, int, int]]] = {}  # pid -> [(wall, cpu_s, rss, pss)]
+    samples: dict[int, list[tuple[float, float, int, int, float]]] = {}  # pid -> [(wall, cpu_s, rss, pss, main_s)]
     roles: dict[int, tuple[str, str]] = {}
     nthreads: dict[int, int] = {}
     busy: list[tuple[float, float]] = []  # (wall, the machine's busy CPU seconds)
@@ -152,7 +161,7 @@ def run_one(n: int, duration_s: float, mode: str, workdir: Path, extra: list[str
                     roles[pid] = ("launcher", "")
                 c, m = cpu_s(pid), memory_kib(pid)
                 if c is not None and m is not None:
-                    samples.setdefault(pid, []).append((now, c, m[0], m[1]))
+                    samples.setdefault(pid, []).append((now, c, m[0], m[1], main_thread_s(pid)))
                 th = threads(pid)
                 if th:
                     nthreads[pid] = max(nthreads.get(pid, 0), th)
@@ -172,13 +181,15 @@ def run_one(n: int, duration_s: float, mode: str, workdir: Path, extra: list[str
     epoch = meta.get("epoch_unix") or t0
     lo, hi = epoch + min(2.0, duration_s / 4), epoch + duration_s - min(1.0, duration_s / 8)
 
-    def usage(pid: int) -> tuple[float, float, float] | None:
-        """CPU % of one core over [lo, hi] (the control phase), and the largest RSS and PSS, MiB."""
+    def usage(pid: int) -> tuple[float, float, float, float] | None:
+        """CPU % of one core over [lo, hi] (the control phase), the largest RSS and PSS, MiB, and the CPU %
+        of the main thread alone (the rest is Zenoh's threads)."""
         s = [x for x in samples.get(pid, []) if lo <= x[0] <= hi]
         if len(s) < 2:
             return None
-        cpu = 100.0 * (s[-1][1] - s[0][1]) / (s[-1][0] - s[0][0])
-        return cpu, max(x[2] for x in s) / 1024, max(x[3] for x in s) / 1024
+        span = s[-1][0] - s[0][0]
+        cpu = 100.0 * (s[-1][1] - s[0][1]) / span
+        return cpu, max(x[2] for x in s) / 1024, max(x[3] for x in s) / 1024, 100.0 * (s[-1][4] - s[0][4]) / span
 
     per_role: dict[str, list[tuple[float, float, float]]] = {}
     for pid, (role, _) in roles.items():
@@ -229,6 +240,8 @@ def run_one(n: int, duration_s: float, mode: str, workdir: Path, extra: list[str
         "agent_cpu_pct": stats(agents, 0),
         # all of an agent's threads, per control tick (50 per second)
         "agent_cpu_us_per_tick": {k: round(v * 1e4 / 50.0, 1) for k, v in stats(agents, 0).items()} if agents else None,
+        # of which the main thread (the tick loop); the rest is Zenoh's worker and callback threads
+        "agent_main_thread_us_per_tick": {k: round(v * 1e4 / 50.0, 1) for k, v in stats(agents, 3).items()} if agents else None,
         "agent_rss_mib": stats(agents, 1), "agent_pss_mib": stats(agents, 2),
         "agent_threads_max": max((nthreads[p] for p, r in roles.items() if r[0] == "agent" and p in nthreads),
                                  default=None),
@@ -286,7 +299,7 @@ def main() -> None:
     runs = {}
     print(f"machine: {machine()}; control rate 50 Hz (dt 0.02 s, time scale 1); mode {args.mode}", flush=True)
     print(f"{'N':>4} {'holds':>5} {'miss max':>9} {'late p99':>9} {'late max':>9} {'spread 0/fleet/sim':>22} "
-          f"{'agent cpu%':>10} {'us/tick':>7} {'rss MiB':>8} {'pss MiB':>8} {'router%':>8} {'rec%':>6} {'live%':>6} {'total%':>7} "
+          f"{'agent cpu%':>10} {'us/tick':>7} {'main':>5} {'rss MiB':>8} {'pss MiB':>8} {'router%':>8} {'rec%':>6} {'live%':>6} {'total%':>7} "
           f"{'others%':>7} "
           f"{'start s':>7}",
           flush=True)
@@ -307,6 +320,7 @@ def main() -> None:
         print(f"{n:>4} {'yes' if r['holds_real_time'] else 'NO':>5} {100 * r['deadline_miss_fraction_max']:8.2f}% "
               f"{f(r['tick_late_ms_p99_max'])+'ms':>9} {f(r['tick_late_ms_max'])+'ms':>9} {sp:>22} "
               f"{f(a.get('mean')):>10} {f((r['agent_cpu_us_per_tick'] or {}).get('mean'), '.0f'):>7} "
+              f"{f((r['agent_main_thread_us_per_tick'] or {}).get('mean'), '.0f'):>5} "
               f"{f((r['agent_rss_mib'] or {}).get('mean'), '.1f'):>8} "
               f"{f((r['agent_pss_mib'] or {}).get('mean'), '.1f'):>8} {f(r.get('router_cpu_pct')):>8} "
               f"{f(r.get('recorder_cpu_pct'), '.1f'):>6} {f(r.get('live_cpu_pct'), '.1f'):>6} "
