@@ -63,12 +63,15 @@ AGENT_ZENOH_RUNTIME = ("(app: (worker_threads: 1, max_blocking_threads: 1), rx: 
 TRACE_ENV = "PATHSYNC_TRACE_DIR"  # for the benchmarks: write DIR/<robot>.trace.csv (wall times of s sent and used)
 LATE_BIN_MS = 0.1  # the histogram of how late the ticks start, in wall milliseconds
 LATE_BINS = 1000  # up to 100 ms; later ticks go to the last bin (and the maximum is kept)
-# The tick loop blocks in its wait (Clock.wait_until) and hands control to the event loop (liveliness,
-# the epoch, SIGTERM) once per this much simulated time: one wake-up a tick instead of two (the wait
-# alone, bench/wakeup.py: 71 us of CPU a tick at 50 Hz against 236 us for an asyncio timer; in a
-# fleet the saving was lost in the noise, docs/benchmarks.md).  SIGCONT does not wait for the loop:
-# a plain signal handler (run_agent).
-YIELD_S = 0.05
+# The tick loop blocks in its wait (Clock.wait_until) and hands control to the event loop when a Zenoh
+# callback has handed something to it (liveliness, the epoch: ZenohTransport.handed_over), at the next
+# tick, and otherwise once per this much simulated time, for SIGTERM and SIGINT (the loop's signal
+# handlers).  One wake-up a tick instead of two (bench/wakeup.py: 71 us of CPU a tick at 50 Hz against
+# 236 us for an asyncio timer), and a turn of the loop only when it has work (a turn every third tick
+# cost 33 us a tick alone, bench/wakeup.py `blocking` against `sleep`; in a fleet 0-50 us,
+# docs/benchmarks.md, issue 18 session 6).  SIGCONT does not wait for the loop: a plain signal
+# handler (run_agent).
+YIELD_S = 0.25
 
 
 @dataclass(frozen=True)
@@ -255,8 +258,9 @@ class AgentProcess:
                 return 0
         if self.opts.resume_file is not None:
             self.resumed = self._read_resume_file(self.opts.resume_file)
-        self.transport = ZenohTransport(session, self.cfg.fleet, self.opts.robot, list(self.node.neighbours), loop,
-                                        self.links if self.links is not None else self)
+        zt = ZenohTransport(session, self.cfg.fleet, self.opts.robot, list(self.node.neighbours), loop,
+                            self.links if self.links is not None else self)
+        self.transport = zt
         if not self.node.neighbours:
             self.neighbours_ready.set()
         # until the epoch is known and has come, and until every neighbour is up, the robot waits
@@ -288,8 +292,9 @@ class AgentProcess:
         while n <= n_end and not self.stop.is_set():
             t = n * dt
             self.clock.wait_until(t + self.opts.tick_offset_s)
-            if n % yield_every == 0:
-                await asyncio.sleep(0)  # the event loop's callbacks and signals of the last YIELD_S
+            if zt.handed_over or n % yield_every == 0:
+                zt.handed_over = False
+                await asyncio.sleep(0)  # the callbacks handed over, and the signals of the last YIELD_S
             late = self.clock.now_s() - t - self.opts.tick_offset_s
             # a deadline miss: the tick starts more than one control step after its due time n dt,
             # i.e. after the next tick was due

@@ -61,6 +61,9 @@ class ZenohTransport:
         self._loop = loop
         self._inbound = inbound
         self.closed = False
+        # set (after the hand-over) by Zenoh's threads when a callback awaits the event loop: the robot's
+        # tick loop, which turns the loop only when needed, then turns it at its next tick
+        self.handed_over = False
         self._neighbours = frozenset(neighbours)
         self.subscribed = tuple(s_key(fleet, j) for j in sorted(neighbours))
         # s is what the neighbours' next tick needs: sent at once (express: not held for a batch) and
@@ -88,7 +91,8 @@ class ZenohTransport:
         try:
             self._loop.call_soon_threadsafe(fn, *args)
         except RuntimeError:  # the loop has closed: the process is exiting
-            pass
+            return
+        self.handed_over = True
 
     def _on_liveliness(self, sample: zenoh.Sample) -> None:
         robot = robot_of_key(str(sample.key_expr))
