@@ -15,6 +15,9 @@ epoch, at --hz (50), for --warmup + --duration seconds:
            the robot's one-worker Zenoh runtime (agent.process.AGENT_ZENOH_RUNTIME);
 * batched: as zenoh, with the s put neither express nor REAL_TIME (Zenoh's batching, default
            priority).
+* peer:    as zenoh, in peer mode without a router: each process listens on its own port and
+           links to its next ring neighbour, so each s goes straight to the two neighbours (as
+           `pathsync up --mode peer`, without the recorder, which --recorder does not add here).
 
 With --recorder the fleet's real recorder (`pathsync record`) also subscribes to everything, as
 in `pathsync up`.  CPU is each process's own, every thread (/proc/PID/task/*/schedstat, kernel time
@@ -49,7 +52,7 @@ sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from ringfleet import machine_busy_s  # noqa: E402
 
 FLEET = "floor"
-MODES = ("sleep", "zenoh", "batched")
+MODES = ("sleep", "zenoh", "batched", "peer")
 
 
 def task_cpu_ns(pid: int) -> dict[str, int]:
@@ -76,8 +79,13 @@ def robot(i: int, n: int, mode: str, endpoint: str, ticks: int, dt: float, offse
     pub = subs = None
     payload = SMessage(f"r{i + 1}", 123456, 12.345678901234, 2469.12).encode()
     if mode != "sleep":
-        session = zenoh.open(zenoh_config("client", connect=[endpoint]))
-        express = mode == "zenoh"
+        if mode == "peer":  # endpoint: a port base; process i listens on base + i, links to its next neighbour
+            host, base = endpoint.rsplit(":", 1)
+            conf = zenoh_config("peer", listen=[f"{host}:{int(base) + i}"], connect=[f"{host}:{int(base) + (i + 1) % n}"])
+        else:
+            conf = zenoh_config("client", connect=[endpoint])
+        session = zenoh.open(conf)
+        express = mode != "batched"
         pub = session.declare_publisher(s_key(FLEET, f"r{i + 1}"), express=express,
                                         priority=zenoh.Priority.REAL_TIME if express else zenoh.Priority.DATA)
         subs = [session.declare_subscriber(s_key(FLEET, f"r{(i + d) % n + 1}"), zenoh.handlers.RingChannel(64))
@@ -207,6 +215,26 @@ def read_exactly_lines(fd: int, n: int, timeout_s: float) -> list[str]:
     return buf.decode().splitlines()
 
 
+def free_base(n: int) -> int:
+    """A port p such that p .. p + n - 1 are free now (the peers' listening ports)."""
+    import socket
+
+    for base in range(21000, 60000 - n, 97):
+        socks = []
+        try:
+            for k in range(n):
+                sock = socket.socket()
+                socks.append(sock)
+                sock.bind(("127.0.0.1", base + k))
+            return base
+        except OSError:
+            continue
+        finally:
+            for sock in socks:
+                sock.close()
+    raise RuntimeError("no free range of ports")
+
+
 def start_helpers(endpoint: str, recorder: bool, workdir: str) -> dict[str, subprocess.Popen]:
     env = {**os.environ, "PYTHONPATH": REPO}
     env.pop("ZENOH_RUNTIME", None)  # the router and the recorder keep Zenoh's default runtime, as in the fleet
@@ -249,8 +277,8 @@ def main() -> int:
     with tempfile.TemporaryDirectory() as workdir:
         for mode in modes:
             for n in (int(x) for x in args.sizes.split(",")):
-                endpoint = f"tcp/127.0.0.1:{free_port()}"
-                procs = start_helpers(endpoint, args.recorder, workdir) if mode != "sleep" else {}
+                endpoint = f"tcp/127.0.0.1:{free_port() if mode != 'peer' else free_base(n)}"
+                procs = start_helpers(endpoint, args.recorder, workdir) if mode not in ("sleep", "peer") else {}
                 try:
                     r = run_one(n, mode, endpoint, args, {k: p.pid for k, p in procs.items()})
                 finally:
