@@ -24,19 +24,28 @@ F = TypeVar("F", bound=Callable)
 
 _LAWS: list[Callable] = []
 _INLINE = os.environ.get("PATHSYNC_JIT_INLINE", "never")  # numba-level inlining of the laws: never | always
+_INLINED: set[Callable] = set()  # laws inlined (numba IR) into their callers whatever _INLINE says
 _state: dict[str, object] = {}
 
 
-def law(fn: F) -> F:
-    """Mark `fn` as a law: plain Python here; callable from numba kernels once `compile_laws()` ran."""
-    _LAWS.append(fn)
-    if _state.get("numba") is not None:
-        _register(_state["numba"], fn)
-    return fn
+def law(fn: F | None = None, *, inline: bool = False):
+    """Mark `fn` as a law: plain Python here; callable from numba kernels once `compile_laws()` ran.
+
+    `@law(inline=True)`: numba inlines it into its callers (in its IR, before LLVM), so that LLVM sees
+    the caller and the law as one function and computes what both compute once (path_following's
+    cos(psi1), which closed_loop computes too); the floats are the same either way."""
+    def mark(f: F) -> F:
+        _LAWS.append(f)
+        if inline:
+            _INLINED.add(f)
+        if _state.get("numba") is not None:
+            _register(_state["numba"], f)
+        return f
+    return mark if fn is None else mark(fn)
 
 
 def _register(numba, fn: Callable) -> None:
-    numba.extending.register_jitable(inline=_INLINE)(fn)
+    numba.extending.register_jitable(inline="always" if fn in _INLINED else _INLINE)(fn)
 
 
 def compile_laws():

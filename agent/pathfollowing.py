@@ -60,7 +60,7 @@ def _sinc(h):
     return sinc, dsinc
 
 
-@law
+@law(inline=True)  # closed_loop's only callee left a call: inlined, cos(psi1) is computed once (agent.jit)
 def path_following(x1, y1, psi1, v, r, F, cc, gc, hc, g: Gains) -> PathFollowing:
     """The kinematic law (6) and the torque N of (9), for speed rate v-dot = F."""
     sdot = target_speed(x1, psi1, v, g.k1)  # (6)
