@@ -21,11 +21,17 @@ import numpy as np
 
 from agent.jit import cache_dir, compile_laws
 
-# OpenMP's threads (numba's threading layer here) wait for the next parallel loop asleep, not spinning:
-# on a shared machine a spinning worker takes the core from the very thread it waits for (measured on
-# these 2 cores at load ~10: the RK4 phase of a 256-robot tick 17-30 x slower on two threads than on
-# one with the default spin, 3000 spins 1.7 x, asleep 1.0 x).  Read when OpenMP is first loaded.
-os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+# OpenMP's threads (numba's threading layer here) wait for the next parallel loop spinning briefly, then
+# asleep: GOMP_SPINCOUNT spins (libgomp's guess: 100 per microsecond), unless OMP_WAIT_POLICY or
+# GOMP_SPINCOUNT is set.  libgomp's default (300 000 spins) takes the core from the very thread it waits
+# for on a shared machine (at load ~10 the RK4 phase of a 256-robot tick ran 17-30 x slower on two threads
+# than on one); asleep (OMP_WAIT_POLICY=PASSIVE) every parallel loop pays a wake-up of the sleeping
+# thread (this machine's vCPUs: the RK4 phase of a 256-robot netsim tick 780 ns per robot on two threads,
+# 850 on one); 10 000 spins outlast the serial part of such a tick (~40 us), so the thread is still awake
+# for the next one (505-590 ns).  Busy machines are the netsim's timed choice's business (`_Modes`).
+# Read when OpenMP is first loaded.
+if "OMP_WAIT_POLICY" not in os.environ:
+    os.environ.setdefault("GOMP_SPINCOUNT", "10000")
 numba = compile_laws()
 if numba is None:  # pragma: no cover - numba is a dependency
     raise ImportError("sim.engine.kernel needs numba")
