@@ -38,7 +38,7 @@ KIND_NAMES = ("cut", "uncut", "crash", "restart", "pause", "unpause", "overflow"
 CSV_SPECIAL = frozenset(',"\r\n')  # a field with one of these is quoted by the csv module
 FILE_ENCODING = io.TextIOWrapper(io.BytesIO()).encoding  # what open(path, "w") encodes with
 CHUNK_TICKS = 1000  # ticks per kernel call (progress is reported between calls)
-CSV_PARALLEL_ROWS = 100_000  # from this many event records on, events.csv is formatted in chunks over the cores
+CSV_PARALLEL_ROWS = 100_000  # from this many event records on, events.csv is formatted in _csv_threads chunks
 PROBE_TICKS = 25  # ticks per kernel call while timing one thread against all (_Modes)
 REPROBE_CHUNKS = 10
 EVENT_ROWS_MAX = 1 << 20  # the event buffer grows (doubling) up to this many records, then is set aside in chunks
@@ -151,12 +151,6 @@ class _Modes:
             return not fast, PROBE_TICKS
         return fast, CHUNK_TICKS
 
-    def faster(self) -> bool:
-        """Whether all threads are the faster way, as far as timed."""
-        if not self.probe:
-            return self.par
-        return True in self.best and False in self.best and self.best[True] < self.best[False]
-
     def took(self, mode: bool, ticks: int, wall_s: float) -> None:
         if ticks <= 0:
             return
@@ -184,7 +178,10 @@ class CompiledNetSim:
         self.K = K
         self.T = eventtext
         self.parallel: bool | None = None  # the RK4 phase on all threads (True), one (False), or whichever is faster
-        self._csv_threads = 1  # the threads the last run found faster, for formatting events.csv
+        # threads formatting events.csv: one.  In chunks over both cores it took longer (N = 256, 10 s: 72 ms
+        # against 42 on one thread; N = 1024: 177-241 against 162-176), the fresh buffer's page faults and
+        # moving the second chunk after the first costing more than the second core saves; kept for tests.
+        self._csv_threads = 1
         self.sc, self.schedule = sc, schedule
         self.seed = sc.seed if seed is None else seed
         why = supports(sc, schedule, options)
@@ -325,7 +322,6 @@ class CompiledNetSim:
         whenever it stops for room; returns the event buffers in use at the end.  With `par` (several
         threads), each chunk runs the RK4 phase on one thread or on all, whichever `_Modes` finds faster
         (the floats are the same either way)."""
-        from sim.engine.kernel import numba
 
         K = self.K
         modes = _Modes(par if self.parallel is None else self.parallel, self.parallel is None)
@@ -336,7 +332,6 @@ class CompiledNetSim:
             t0 = time.perf_counter()
             reached = K.run_ticks(n, stop, self.fleet, self.net, plan, st, pool, evi, evf, rec, self.max_deg, mode)
             modes.took(mode, reached - n, time.perf_counter() - t0)
-            self._csv_threads = numba.get_num_threads() if modes.faster() else 1
             if reached < stop:  # a buffer wants room before the next tick
                 if st.ints[3] > evi.shape[0] // 2:
                     used = st.ints[3]
@@ -439,7 +434,7 @@ class CompiledNetSim:
 
     def _events_csv(self, evi: np.ndarray, evf: np.ndarray) -> memoryview | bytes:
         """events.csv's bytes: `eventtext.format_csv` lines of the delay, drop, duplicate, reorder and
-        messages_dropped records (in chunks over the cores when the kernel's RK4 ran faster so), the
+        messages_dropped records (in `_csv_threads` chunks over the cores: one, unless a test sets more), the
         lines of the others (`_others`, csv.writer) put in at their places."""
         lines = self._format(evi, evf) if self._csv_ok else None
         if lines is None:  # names the csv module would quote, or numbers beyond micro_round's range
