@@ -13,7 +13,7 @@ from agent.paths import Frame
 @law
 def wrap_angle(a: np.ndarray) -> np.ndarray:
     """Wrap to (-pi, pi]."""
-    w = xp.pi - (xp.pi - a) % (2.0 * xp.pi)
+    w = xp.pi - xp.mod(xp.pi - a, 2.0 * xp.pi)
     return xp.where(w <= -xp.pi, w + 2.0 * xp.pi, w)  # (pi - a) mod 2 pi may round up to 2 pi
 
 

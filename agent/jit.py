@@ -118,6 +118,10 @@ def _overload_xp(numba) -> None:
     def _where(cond, a, b):
         return lambda cond, a, b: a if cond else b
 
+    @overload(xp.mod)
+    def _mod(x, y):  # fmod is exact, so 0 < x < y gives x itself: the same float, without the call
+        return lambda x, y: x if 0.0 < x < y else x % y
+
     @overload(xp.floor)
     def _floor(x):
         return lambda x: float(math.floor(x))

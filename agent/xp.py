@@ -50,6 +50,11 @@ def where(cond, a, b):
     return np.where(cond, a, b)
 
 
+def mod(x, y):
+    """x % y (Python's, numpy's: the sign of y) for y > 0."""
+    return x % y
+
+
 def floor(x):
     return float(math.floor(x)) if isinstance(x, float) else np.floor(x)
 
