@@ -11,7 +11,8 @@ simulated seconds at dt = 0.01 s.  Both engines run it: the RobotNode netsim
 figure is N * steps / wall time of the whole simulation, setting up its arrays and turning the
 events into text included: for the compiled engine, the bytes of its run directory's events.csv
 (`CompiledResult.events_csv`, what `pathsync netsim` writes), for the RobotNode one its list of
-events (the file itself is written by neither), best of --repeat; a warm-up run of 0.05 s first
+events (the file itself is written by neither), best of --compiled-repeat (3) runs of the compiled
+engine and --repeat (1) of the RobotNode one; a warm-up run of 0.05 s first
 keeps numba's compile (or cache load) out of it.  The compiled engine's time is split, in
 microseconds per robot-step, into the kernel (netkernel.run_ticks), the decoding of its events
 (producing events.csv's bytes) and the setup (the rest: arrays in and out); the process's CPU
@@ -115,7 +116,10 @@ def main() -> None:
     ap.add_argument("--sizes", default="16,64,256", help="sizes both engines run")
     ap.add_argument("--compiled-only", default="1024", help="sizes only the compiled engine runs")
     ap.add_argument("--duration", type=float, default=10.0, help="simulated seconds")
-    ap.add_argument("--repeat", type=int, default=1)
+    ap.add_argument("--repeat", type=int, default=1, help="runs of the RobotNode engine per size (the best is kept)")
+    ap.add_argument("--compiled-repeat", type=int, default=3,
+                    help="runs of the compiled engine per size, the best kept (a run at N = 256 is 0.3 s, and "
+                         "single runs on this shared VM spread by +-20 %%)")
     ap.add_argument("--quick", action="store_true", help="N = 16 only, 1 s (CI)")
     args = ap.parse_args()
     sizes = [(int(x), True) for x in args.sizes.split(",") if x]
@@ -131,7 +135,7 @@ def main() -> None:
     for n, both in sizes:
         sc = ring_scenario(n, args.duration)
         steps = int(round(args.duration / sc.dt_s))
-        c = best(run_compiled, sc, args.repeat)
+        c = best(run_compiled, sc, max(args.repeat, args.compiled_repeat))
         per = 1e6 / (n * steps)  # seconds -> microseconds per robot-step
         row = {"compiled": n * steps / c.wall_s}
         line = (f"N = {n:5d}: compiled {row['compiled']:12.0f} robot-steps/s ({c.wall_s:.3f} s, cpu {c.cpu_s:.3f} s; "

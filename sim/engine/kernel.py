@@ -27,11 +27,14 @@ from agent.jit import cache_dir, compile_laws
 # for on a shared machine (at load ~10 the RK4 phase of a 256-robot tick ran 17-30 x slower on two threads
 # than on one); asleep (OMP_WAIT_POLICY=PASSIVE) every parallel loop pays a wake-up of the sleeping
 # thread (this machine's vCPUs: the RK4 phase of a 256-robot netsim tick 780 ns per robot on two threads,
-# 850 on one); 10 000 spins outlast the serial part of such a tick (~40 us), so the thread is still awake
-# for the next one (505-590 ns).  Busy machines are the netsim's timed choice's business (`_Modes`).
-# Read when OpenMP is first loaded.
+# 850 on one).  20 000 spins outlast the serial part of such a tick (~40-50 us), so the thread is still
+# awake for the next one.  bench/netsim_throughput.py --sizes= --compiled-only 256 --repeat 3, quiet
+# machine, robot-steps/s: 10 000 spins 0.81-1.22 M over six runs, 20 000 1.15-1.25 M and 30 000
+# 1.03-1.25 M; with two busy loops beside it, 0.85, 0.80 and 0.78 M against 0.89 M asleep (the price of
+# the spin on a loaded machine; busy machines are otherwise the netsim's timed choice's business,
+# `_Modes`, and sweeps and chaos run one thread per worker).  Read when OpenMP is first loaded.
 if "OMP_WAIT_POLICY" not in os.environ:
-    os.environ.setdefault("GOMP_SPINCOUNT", "10000")
+    os.environ.setdefault("GOMP_SPINCOUNT", "20000")
 numba = compile_laws()
 if numba is None:  # pragma: no cover - numba is a dependency
     raise ImportError("sim.engine.kernel needs numba")
