@@ -29,6 +29,9 @@ from typing import Protocol
 PLANT_KINDS = ("model", "sampled", "mujoco", "ros2")
 STANDIN_KINDS = ("sampled", "mujoco")  # what stands in for a ros2 robot (its `standin`)
 INTERFACES = ("force", "velocity")
+ROS2_WIRES = ("rmw_zenoh", "bridge")  # a ros2 robot's wire: rmw_zenoh's, or zenoh-bridge-ros2dds' plain keys
+CMD_VEL_TYPES = ("geometry_msgs/msg/Twist", "geometry_msgs/msg/TwistStamped")  # TwistStamped: Jazzy's TurtleBot 4
+ODOM_ORIGINS = ("scenario", "start")  # odom's frame: the scenario's, or the robot's pose at its first odom
 INF = math.inf
 
 
@@ -83,6 +86,10 @@ class PlantSpec:
     ros_namespace: str = ""  # "" : the robot's id (topics /<ns>/odom, /<ns>/cmd_vel)
     odom_topic: str = "odom"
     cmd_vel_topic: str = "cmd_vel"
+    cmd_vel_type: str = "geometry_msgs/msg/Twist"  # or geometry_msgs/msg/TwistStamped (stamped, frame base_link)
+    wire: str = "rmw_zenoh"  # or "bridge": a DDS robot behind zenoh-bridge-ros2dds (plain keys, no attachment)
+    bridge_namespace: str = ""  # wire "bridge": the bridge's `namespace`, the first chunks of every key
+    odom_origin: str = "scenario"  # "start": odom's frame starts where the robot stands at its first odom
     stale_s: float = 0.5  # simulated seconds without a new odom: the robot is silent (an odom_stale fault)
     standin: str = "sampled"  # what stands in for the robot in the simulators and `pathsync ros2-robot`
     start_standin: bool = True  # `pathsync up` starts a stand-in for it (false: a real robot is there)

@@ -10,6 +10,12 @@ dropped and counted, not silently missed; samples wait in a bounded ring that th
 (`take`) on its own loop: no Python callback runs on Zenoh's threads for them, and none can block it.
 Every received sample is checked in turn (key, attachment, CDR) and either returned as
 (message, attachment) or counted in `dropped` by reason; nothing a peer sends can raise out of `take`.
+
+On the bridge's wire (`Ros2Node(..., wire="bridge")`: a DDS robot behind zenoh-bridge-ros2dds) the
+same node puts and hears on the bridge's plain keys (agent.ros2wire.bridge_data_key), CDR without an
+attachment; a sample is then checked for its size and its CDR alone (the key carries no type, and
+rosbags refuses bytes whose size is not the type's).  Such a node declares no rmw_zenoh token; with
+`announce` it declares a bridge's route tokens instead (the stand-in, in a bridge's place).
 """
 
 from __future__ import annotations
@@ -21,8 +27,9 @@ from typing import Any, Callable
 import zenoh
 
 from agent import ros2msgs
-from agent.ros2wire import (DEFAULT_QOS, Attachment, EntityKind, QoS, Token, TopicInfo, WireError, data_key,
-                            decode_attachment, dds_type_name, encode_attachment, parse_data_key)
+from agent.ros2wire import (BRIDGE_SLASH, DEFAULT_QOS, Attachment, EntityKind, QoS, Token, TopicInfo, WireError,
+                            bridge_data_key, bridge_qos_keyexpr, data_key, decode_attachment, dds_type_name,
+                            encode_attachment, parse_data_key)
 
 RING_CAPACITY = 256  # samples held per subscription between two drains (the oldest go first): 1.4 s of odom at 100 Hz and 80 more a second
 MAX_SAMPLE_BYTES = 64 * 1024  # an Odometry is 700 bytes, a Twist 52: anything this large is dropped unread
@@ -47,23 +54,30 @@ def topic_name(namespace: str, topic: str) -> str:
 
 
 class Ros2Publisher:
-    def __init__(self, node: "Ros2Node", topic: str, ros_type: str, token: Token) -> None:
+    def __init__(self, node: "Ros2Node", topic: str, ros_type: str, token: Token, qos: QoS = DEFAULT_QOS) -> None:
         self.node, self.topic, self.ros_type, self.token = node, topic, ros_type, token
         self.gid = token.gid
-        key = data_key(node.domain_id, topic, ros_type, ros2msgs.type_hash(ros_type, node.distribution))
-        self._pub = node.session.declare_publisher(key.keyexpr, express=True)
+        self.keyexpr = node.data_keyexpr(topic, ros_type)
+        self._pub = node.session.declare_publisher(self.keyexpr, express=True)
         warm_up(ros_type, node.distribution)
-        self._live = node.session.liveliness().declare_token(token.keyexpr)
+        live = node.token_keyexpr(token, EntityKind.PUBLISHER, self.keyexpr, ros_type, qos)
+        self._live = None if live is None else node.session.liveliness().declare_token(live)
         self.sequence_number = 0
 
     def publish(self, msg: Any) -> None:
-        """One message, CDR, with its attachment (sequence number, source timestamp, gid)."""
+        """One message, CDR, with its attachment (sequence number, source timestamp, gid); on the bridge's
+        wire the CDR alone."""
         self.sequence_number += 1
+        payload = ros2msgs.encode(msg, self.ros_type, self.node.distribution)
+        if self.node.bridge:
+            self._pub.put(payload)
+            return
         att = Attachment(self.sequence_number, self.node.now_ns(), self.gid)
-        self._pub.put(ros2msgs.encode(msg, self.ros_type, self.node.distribution), attachment=encode_attachment(att))
+        self._pub.put(payload, attachment=encode_attachment(att))
 
     def close(self) -> None:
-        self._live.undeclare()
+        if self._live is not None:
+            self._live.undeclare()
         self._pub.undeclare()
 
 
@@ -73,21 +87,25 @@ class Ros2Subscription:
     (`arrivals`) and sets `arrived`: for an owner that must know when a sample came, not only that it did."""
 
     def __init__(self, node: "Ros2Node", topic: str, ros_type: str, token: Token,
-                 handover: tuple[asyncio.AbstractEventLoop, Callable[[], float]] | None = None) -> None:
+                 handover: tuple[asyncio.AbstractEventLoop, Callable[[], float]] | None = None,
+                 qos: QoS = DEFAULT_QOS) -> None:
         self.node, self.topic, self.ros_type = node, topic, ros_type
         self.dds_type = dds_type_name(ros_type)
         self.type_hash = ros2msgs.type_hash(ros_type, node.distribution)
-        prefix = data_key(node.domain_id, topic, ros_type, self.type_hash).keyexpr.rsplit("/", 2)[0]
+        own = node.data_keyexpr(topic, ros_type)
+        # rmw_zenoh's wire: under any type and hash, to count the wrong ones; the bridge's: its one plain key
+        self.keyexpr = own if node.bridge else own.rsplit("/", 2)[0] + "/*/*"
         warm_up(ros_type, node.distribution)
         self.arrived = asyncio.Event()
         self._queue: deque[tuple[float, str, bytes | None, bytes | None]] = deque(maxlen=RING_CAPACITY)
         self.arrivals: list[float] = []  # the arrival times of the samples the last take() returned
         self._handover = handover
         if handover is None:
-            self._sub = node.session.declare_subscriber(f"{prefix}/*/*", zenoh.handlers.RingChannel(RING_CAPACITY))
+            self._sub = node.session.declare_subscriber(self.keyexpr, zenoh.handlers.RingChannel(RING_CAPACITY))
         else:
-            self._sub = node.session.declare_subscriber(f"{prefix}/*/*", self._on_sample)
-        self._live = node.session.liveliness().declare_token(token.keyexpr)
+            self._sub = node.session.declare_subscriber(self.keyexpr, self._on_sample)
+        live = node.token_keyexpr(token, EntityKind.SUBSCRIPTION, own, ros_type, qos)
+        self._live = None if live is None else node.session.liveliness().declare_token(live)
         self.received = 0
         self.dropped: Counter[str] = Counter()  # reason -> samples dropped
         self.last_seq: dict[bytes, int] = {}  # publisher gid -> its last sequence number accepted
@@ -107,7 +125,7 @@ class Ros2Subscription:
         self._queue.append((self._handover[1](), keyexpr, payload, attachment))
         self.arrived.set()
 
-    def take(self) -> list[tuple[Any, Attachment]]:
+    def take(self) -> list[tuple[Any, Attachment | None]]:
         """Every sample that arrived since the last take, checked, in order of arrival."""
         out = []
         if self._handover is not None:
@@ -127,8 +145,12 @@ class Ros2Subscription:
                 out.append(got)
         return out
 
-    def check(self, keyexpr: str, payload: bytes | None, attachment: bytes | None) -> tuple[Any, Attachment] | None:
-        """(message, attachment) of one sample, or None and the reason counted in `dropped`."""
+    def check(self, keyexpr: str, payload: bytes | None,
+              attachment: bytes | None) -> tuple[Any, Attachment | None] | None:
+        """(message, attachment) of one sample (the attachment None on the bridge's wire), or None and the
+        reason counted in `dropped`."""
+        if self.node.bridge:
+            return self._check_bridged(keyexpr, payload)
         try:
             if payload is None:
                 raise WireError("oversized", f"more than {MAX_SAMPLE_BYTES} bytes")
@@ -149,8 +171,22 @@ class Ros2Subscription:
         self.received += 1
         return msg, att
 
+    def _check_bridged(self, keyexpr: str, payload: bytes | None) -> tuple[Any, None] | None:
+        try:
+            if payload is None:
+                raise WireError("oversized", f"more than {MAX_SAMPLE_BYTES} bytes")
+            if keyexpr != self.keyexpr:
+                raise WireError("data-key", f"{keyexpr!r} is not {self.keyexpr!r}")
+            msg = ros2msgs.decode(payload, self.ros_type, self.node.distribution)
+        except WireError as exc:
+            self.dropped[exc.reason] += 1
+            return None
+        self.received += 1
+        return msg, None
+
     def close(self) -> None:
-        self._live.undeclare()
+        if self._live is not None:
+            self._live.undeclare()
         self._sub.undeclare()
 
 
@@ -160,15 +196,41 @@ class Ros2Node:
 
     def __init__(self, session: zenoh.Session, domain_id: int, namespace: str, name: str,
                  now_ns: Callable[[], int], *, node_id: int = 0,
-                 distribution: str = ros2msgs.DEFAULT_DISTRIBUTION) -> None:
+                 distribution: str = ros2msgs.DEFAULT_DISTRIBUTION, wire: str = "rmw_zenoh",
+                 bridge_namespace: str = "", announce: bool = False) -> None:
+        """wire "bridge": zenoh-bridge-ros2dds' keys (under `bridge_namespace`), no rmw_zenoh token;
+        `announce`: declare a bridge's route tokens for its publishers and subscriptions."""
         self.session, self.domain_id, self.name, self.now_ns = session, domain_id, name, now_ns
         self.namespace = "/" + namespace.strip("/") if namespace.strip("/") else "/"
         self.distribution = distribution
         self.node_id = node_id
         self.zid = str(session.info.zid())
+        self.bridge = wire == "bridge"
+        self.bridge_namespace = "/" + bridge_namespace.strip("/")
+        self.announce = announce
         self._entities = 0
         self._closing: list[Any] = []
-        self._node_token = session.liveliness().declare_token(self._token(EntityKind.NODE, None).keyexpr)
+        node = self._token(EntityKind.NODE, None).keyexpr
+        self._node_token = None if self.bridge else session.liveliness().declare_token(node)
+
+    def data_keyexpr(self, topic: str, ros_type: str) -> str:
+        """Where a topic's samples go on this node's wire."""
+        if self.bridge:
+            return bridge_data_key(topic, self.bridge_namespace)
+        return data_key(self.domain_id, topic, ros_type, ros2msgs.type_hash(ros_type, self.distribution)).keyexpr
+
+    def token_keyexpr(self, token: Token, kind: EntityKind, keyexpr: str, ros_type: str, qos: QoS) -> str | None:
+        """The liveliness token an entity declares: rmw_zenoh's, a bridge's route (announce), or none."""
+        if not self.bridge:
+            return token.keyexpr
+        if not self.announce:
+            return None
+        return (f"@/{self.zid}/@ros2_lv/{kind.value}/{keyexpr.replace('/', BRIDGE_SLASH)}/"
+                f"{ros_type.replace('/', BRIDGE_SLASH)}/{bridge_qos_keyexpr(qos, self._user_data_hash(ros_type))}")
+
+    def _user_data_hash(self, ros_type: str) -> str | None:
+        """The type hash a bridge's route token carries: the DDS USER_DATA that rmw writes from Iron on."""
+        return None if self.distribution == "humble" else ros2msgs.type_hash(ros_type, self.distribution)
 
     def _token(self, kind: EntityKind, topic: TopicInfo | None) -> Token:
         """The next entity's token: the node is entity 0, its publishers and subscriptions 1, 2, ..."""
@@ -181,14 +243,15 @@ class Ros2Node:
 
     def publisher(self, topic: str, ros_type: str, qos: QoS = DEFAULT_QOS) -> Ros2Publisher:
         """A publisher on a fully qualified topic ('/r1/cmd_vel')."""
-        pub = Ros2Publisher(self, topic, ros_type, self._token(EntityKind.PUBLISHER, self._info(topic, ros_type, qos)))
+        pub = Ros2Publisher(self, topic, ros_type, self._token(EntityKind.PUBLISHER, self._info(topic, ros_type, qos)),
+                            qos)
         self._closing.append(pub)
         return pub
 
     def subscription(self, topic: str, ros_type: str, qos: QoS = DEFAULT_QOS,
                      handover: tuple[asyncio.AbstractEventLoop, Callable[[], float]] | None = None) -> Ros2Subscription:
         sub = Ros2Subscription(self, topic, ros_type, self._token(EntityKind.SUBSCRIPTION,
-                                                                  self._info(topic, ros_type, qos)), handover)
+                                                                  self._info(topic, ros_type, qos)), handover, qos)
         self._closing.append(sub)
         return sub
 
@@ -196,4 +259,5 @@ class Ros2Node:
         for entity in reversed(self._closing):
             entity.close()
         self._closing.clear()
-        self._node_token.undeclare()
+        if self._node_token is not None:
+            self._node_token.undeclare()

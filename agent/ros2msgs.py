@@ -20,6 +20,7 @@ from agent.ros2wire import WireError
 
 ODOMETRY = "nav_msgs/msg/Odometry"
 TWIST = "geometry_msgs/msg/Twist"
+TWIST_STAMPED = "geometry_msgs/msg/TwistStamped"  # Jazzy's TurtleBot 4 (and ros2_control's diff drive) cmd_vel
 PATH = "nav_msgs/msg/Path"
 FLOAT64 = "std_msgs/msg/Float64"
 DISTRIBUTIONS = {"humble": Stores.ROS2_HUMBLE, "jazzy": Stores.ROS2_JAZZY, "kilted": Stores.ROS2_KILTED}
@@ -97,6 +98,27 @@ def twist(v_mps: float, omega_radps: float, distribution: str = DEFAULT_DISTRIBU
     """geometry_msgs/Twist of a unicycle: linear.x forward speed, angular.z yaw rate."""
     ts = typestore(distribution)
     return ts.types[TWIST](linear=_vector3(ts, v_mps, 0.0, 0.0), angular=_vector3(ts, 0.0, 0.0, omega_radps))
+
+
+def twist_stamped(stamp_ns: int, frame_id: str, v_mps: float, omega_radps: float,
+                  distribution: str = DEFAULT_DISTRIBUTION) -> Any:
+    """geometry_msgs/TwistStamped: the unicycle twist in `frame_id` (the body frame), stamped."""
+    ts = typestore(distribution)
+    return ts.types[TWIST_STAMPED](header=_header(ts, stamp_ns, frame_id), twist=twist(v_mps, omega_radps, distribution))
+
+
+def command(ros_type: str, stamp_ns: int, frame_id: str, v_mps: float, omega_radps: float,
+            distribution: str = DEFAULT_DISTRIBUTION) -> Any:
+    """A cmd_vel of either type: Twist, or TwistStamped with its header."""
+    if ros_type == TWIST_STAMPED:
+        return twist_stamped(stamp_ns, frame_id, v_mps, omega_radps, distribution)
+    return twist(v_mps, omega_radps, distribution)
+
+
+def twist_values(msg: Any) -> tuple[float, float]:
+    """(linear.x, angular.z) of a Twist or a TwistStamped."""
+    tw = msg.twist if hasattr(msg, "twist") else msg
+    return float(tw.linear.x), float(tw.angular.z)
 
 
 def odometry(stamp_ns: int, x_m: float, y_m: float, theta_rad: float, v_mps: float, omega_radps: float,

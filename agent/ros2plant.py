@@ -1,6 +1,14 @@
 """A ROS 2 robot as the plant of a robot process (`[plant] kind = "ros2"`): the controller measures the
 robot from its latest `odom` (nav_msgs/msg/Odometry) and commands it through `cmd_vel`
-(geometry_msgs/msg/Twist), the velocity interface of agent.sampled: (linear.x, angular.z) = (vd, r_d).
+(geometry_msgs/msg/Twist, or TwistStamped with `cmd_vel_type`), the velocity interface of
+agent.sampled: (linear.x, angular.z) = (vd, r_d).  The wire is rmw_zenoh's, or with `wire = "bridge"`
+zenoh-bridge-ros2dds' plain keys (a DDS robot such as a TurtleBot 4's Create 3 behind that bridge).
+
+Odom's frame.  With `odom_origin = "scenario"` odom's poses are in the scenario's frame (a stand-in's,
+a simulator's).  A real robot's odom frame starts where it booted: with `odom_origin = "start"` the
+robot stands at its initial pose of the scenario (or its resumed one) when its first odom comes, and
+every later odom pose is read through that one rigid transform (`OdomAnchor`); the twist is in the
+body frame and needs none.
 
 `Ros2Plant` is the Plant of agent.sampled.SeparateLoop with no I/O of its own: `state()` is the latest
 odom it was given, `step()` hands the held command to `on_command`.  `Ros2Drive` is its wire: the
@@ -25,14 +33,45 @@ from __future__ import annotations
 
 import math
 from collections import Counter
+from dataclasses import dataclass
 from typing import Any, Callable
 
 from agent import ros2msgs
 from agent.plant import PlantSpec
 from agent.ros2link import Ros2Node, Ros2Publisher, Ros2Subscription, topic_name
+from agent.ros2plantkeys import CONTROLLER_NODE as NODE_NAME
 
 ODOM_REASON_PREFIX = "odom_"  # the node's drop counters: odom_<reason> (agent.ros2link's reasons)
-NODE_NAME = "pathsync_controller"
+BASE_FRAME = "base_link"  # a TwistStamped's frame: the body's (REP 105)
+
+
+@dataclass(frozen=True)
+class OdomAnchor:
+    """The rigid transform from a robot's odom frame to the scenario's: pose = (X0, Y0) + R(psi0) (x, y),
+    heading psi0 + yaw."""
+
+    X0: float
+    Y0: float
+    psi0: float
+
+    @staticmethod
+    def of(start: tuple[float, float, float], first: tuple[float, float, float]) -> "OdomAnchor":
+        """The transform that puts the first odom pose `first` (x, y, yaw) at `start` (X, Y, psi)."""
+        psi0 = start[2] - first[2]
+        c, s = math.cos(psi0), math.sin(psi0)
+        return OdomAnchor(start[0] - (c * first[0] - s * first[1]), start[1] - (s * first[0] + c * first[1]), psi0)
+
+    def apply(self, y: tuple[float, float, float, float, float]) -> tuple[float, float, float, float, float]:
+        c, s = math.cos(self.psi0), math.sin(self.psi0)
+        x, yy = y[0], y[1]
+        return (self.X0 + c * x - s * yy, self.Y0 + s * x + c * yy, math.remainder(y[2] + self.psi0, 2 * math.pi),
+                y[3], y[4])
+
+    def inverse(self, pose: tuple[float, float, float]) -> tuple[float, float, float]:
+        """The odom pose of a scenario pose (what a robot booted at the anchor would report)."""
+        c, s = math.cos(self.psi0), math.sin(self.psi0)
+        dx, dy = pose[0] - self.X0, pose[1] - self.Y0
+        return (c * dx + s * dy, -s * dx + c * dy, math.remainder(pose[2] - self.psi0, 2 * math.pi))
 
 
 def odom_state(msg: Any) -> tuple[float, float, float, float, float] | None:
@@ -77,12 +116,14 @@ class Ros2Drive:
 
     def __init__(self, session, robot: str, spec: PlantSpec, domain_id: int, plant: Ros2Plant,
                  now_ns: Callable[[], int], *, distribution: str = ros2msgs.DEFAULT_DISTRIBUTION) -> None:
-        self.spec, self.plant = spec, plant
+        self.spec, self.plant, self.now_ns = spec, plant, now_ns
         ns = spec.namespace(robot)
-        self.node = Ros2Node(session, domain_id, ns, NODE_NAME, now_ns, distribution=distribution)
+        self.node = Ros2Node(session, domain_id, ns, NODE_NAME, now_ns, distribution=distribution, wire=spec.wire,
+                             bridge_namespace=spec.bridge_namespace)
         self.cmd_topic, self.odom_topic = topic_name(ns, spec.cmd_vel_topic), topic_name(ns, spec.odom_topic)
-        self.cmd: Ros2Publisher = self.node.publisher(self.cmd_topic, ros2msgs.TWIST)
+        self.cmd: Ros2Publisher = self.node.publisher(self.cmd_topic, spec.cmd_vel_type)
         self.odom: Ros2Subscription = self.node.subscription(self.odom_topic, ros2msgs.ODOMETRY)
+        self.anchor: OdomAnchor | None = None  # odom_origin "start": set by the first odom
         self.last_rx_s: float | None = None  # the agent's time of the last odom accepted
         self.stale = False
         self.stale_since_s: float | None = None
@@ -92,7 +133,8 @@ class Ros2Drive:
         plant.on_command = self.command
 
     def command(self, v_mps: float, r_radps: float) -> None:
-        self.cmd.publish(ros2msgs.twist(v_mps, r_radps, self.node.distribution))
+        self.cmd.publish(ros2msgs.command(self.spec.cmd_vel_type, self.now_ns(), BASE_FRAME, v_mps, r_radps,
+                                          self.node.distribution))
 
     def poll(self, now_s: float) -> bool:
         """Take the odom that arrived; True if a new one was accepted."""
@@ -103,6 +145,10 @@ class Ros2Drive:
                 self.nonfinite += 1
                 self.odom.dropped["nonfinite"] += 1
                 continue
+            if self.spec.odom_origin == "start":
+                if self.anchor is None:
+                    self.anchor = OdomAnchor.of(self.plant.state()[:3], y[:3])
+                y = self.anchor.apply(y)
             self.plant.measured(y)
             fresh = True
         if fresh:
@@ -131,7 +177,8 @@ class Ros2Drive:
 
     def report(self) -> dict[str, Any]:
         """What the telemetry says of the robot's wire (SeparateLoop.report's `ros2`)."""
-        return {"odom_topic": self.odom_topic, "cmd_vel_topic": self.cmd_topic, "odom_received": self.odom.received,
+        return {"odom_topic": self.odom_topic, "cmd_vel_topic": self.cmd_topic, "wire": self.spec.wire,
+                "odom_key": self.odom.keyexpr, "cmd_vel_key": self.cmd.keyexpr, "odom_received": self.odom.received,
                 "odom_dropped": dict(self.odom.dropped), "cmd_vel_published": self.cmd.sequence_number,
                 "odom_stale": self.stale, "stale_events": self.stale_events, "zero_commands": self.zero_commands}
 

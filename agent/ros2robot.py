@@ -1,15 +1,19 @@
-"""`pathsync ros2-robot ROBOT_ID`: a stand-in ROS 2 differential-drive robot on rmw_zenoh's wire.
+"""`pathsync ros2-robot ROBOT_ID`: a stand-in ROS 2 differential-drive robot on rmw_zenoh's wire, or
+(its plant's `wire = "bridge"`) a DDS robot as zenoh-bridge-ros2dds presents it: plain keys, CDR without
+attachment, and the bridge's route tokens in place of rmw_zenoh's.
 
 It is what a ros2 plant (agent.ros2plant) drives when no real robot is there: a ROS 2 node
 (`/<ns>/ros2_robot`, with its node, publisher and subscription liveliness tokens) that subscribes
 `/<ns>/cmd_vel` (geometry_msgs/msg/Twist) and publishes `/<ns>/odom` (nav_msgs/msg/Odometry, frame
-`odom`, child `base_link`) at `rate_hz`, integrating a velocity-commanded plant: the sampled unicycle
+`odom`, child `base_link`) at `rate_hz` (its cmd_vel a Twist, or a TwistStamped as the plant's
+`cmd_vel_type` says), integrating a velocity-commanded plant: the sampled unicycle
 with a first-order lag and acceleration limits (agent.plantode) by default, or the MuJoCo robot
 (agent.mujocoplant) with `--plant mujoco`.
 
 Its base loop is a real robot's: at each of its ticks it publishes the state it is in, then holds the
 latest cmd_vel for one period (zero if none came for `cmd_timeout_s`: a base's cmd_vel watchdog).
-Until the first cmd_vel it stands at its initial state and publishes it; its clock starts at that
+Until the first cmd_vel it stands at its initial state and publishes it (in the scenario's frame, or
+with `odom_origin = "start"` in an odom frame that starts there, as a robot that booted there); its clock starts at that
 first command's arrival, and it ticks half a period after each of the controller's ticks (the first
 command's arrival + (k + 1/2) periods), so that each command is in before the tick that holds it and
 each odom before the controller's next tick: the loop sees the robot one period late, as a sensing
@@ -31,9 +35,10 @@ from agent.clock import Clock, ScaledWallClock, wall_ns
 from agent.lifetime import die_with_parent
 from agent.plant import PlantSpec
 from agent.ros2link import Ros2Node, topic_name
+from agent.ros2plant import OdomAnchor
+from agent.ros2plantkeys import ROBOT_NODE as NODE_NAME
 from agent.sampled import make_plant
 
-NODE_NAME = "ros2_robot"
 ODOM_FRAME, BASE_FRAME = "odom", "base_link"
 CMD_TIMEOUT_S = 0.5  # simulated seconds without a cmd_vel: the base stops (a watchdog like a real base's)
 PHASE = 0.5  # the base ticks this fraction of a period after each command is due
@@ -65,6 +70,8 @@ class StandIn:
         spec = replace(opts.plant, interface="velocity").standin_spec()
         self.plant = make_plant(spec, opts.initial, self.period_s)
         self.psi = opts.initial[2]
+        # odom_origin "start": its odom frame is its initial pose (odom reads (0, 0, 0) there)
+        self.frame = OdomAnchor(*opts.initial[:3]) if opts.plant.odom_origin == "start" else None
         self.cmd = (0.0, 0.0)
         self.cmd_t_s = -math.inf  # when the command held came
         self.ticks = 0
@@ -78,11 +85,12 @@ class StandIn:
         msgs = sub.take()
         if msgs:
             tw, att = msgs[-1]
-            v, r = float(tw.linear.x), float(tw.angular.z)
+            v, r = ros2msgs.twist_values(tw)
             if math.isfinite(v) and math.isfinite(r):
-                self.cmd, self.cmd_t_s, self.cmd_seq = (v, r), sub.arrivals[-1], att.sequence_number
+                seq = sub.received if att is None else att.sequence_number  # the bridge's wire has no attachment
+                self.cmd, self.cmd_t_s, self.cmd_seq = (v, r), sub.arrivals[-1], seq
                 if self.trace is not None:
-                    self.trace.append(("cmd", att.sequence_number, 0, int(self.clock.wall_of(self.cmd_t_s) * 1e9)))
+                    self.trace.append(("cmd", seq, 0, int(self.clock.wall_of(self.cmd_t_s) * 1e9)))
             else:
                 sub.dropped["nonfinite"] += 1
 
@@ -90,6 +98,8 @@ class StandIn:
         """The odom of the state now; `shows`: the command whose step led to it (for the trace)."""
         X, Y, yaw, v, r = self.plant.state()
         self.psi += math.remainder(yaw - self.psi, 2 * math.pi)
+        if self.frame is not None:
+            X, Y, yaw = self.frame.inverse((X, Y, yaw))
         stamp = ros2msgs.stamp_ns(self.stamp_epoch_unix, max(0.0, t_s))
         pub.publish(ros2msgs.odometry(stamp, X, Y, yaw, v, r, ODOM_FRAME, BASE_FRAME, pub.node.distribution))
         if self.trace is not None:
@@ -105,12 +115,16 @@ class StandIn:
     async def run(self, session) -> int:
         o = self.opts
         loop = asyncio.get_running_loop()
-        node = Ros2Node(session, o.domain_id, o.namespace, NODE_NAME, wall_ns, distribution=o.distribution)
+        p = o.plant
+        node = Ros2Node(session, o.domain_id, o.namespace, NODE_NAME, wall_ns, distribution=o.distribution,
+                        wire=p.wire, bridge_namespace=p.bridge_namespace, announce=True)
         odom = node.publisher(topic_name(o.namespace, o.odom_topic), ros2msgs.ODOMETRY)
-        cmd = node.subscription(topic_name(o.namespace, o.cmd_vel_topic), ros2msgs.TWIST,
+        cmd = node.subscription(topic_name(o.namespace, o.cmd_vel_topic), p.cmd_vel_type,
                                 handover=(loop, self.clock.now_s))
-        print(f"ros2-robot {o.robot}: {node.namespace}/{NODE_NAME} on domain {o.domain_id}: odom on {odom.topic} "
-              f"at {o.rate_hz:g} Hz, cmd_vel on {cmd.topic}, plant {self.plant.__class__.__name__}", file=sys.stderr)
+        where = (f"on domain {o.domain_id}" if p.wire != "bridge" else "behind a bridge (plain keys)")
+        print(f"ros2-robot {o.robot}: {node.namespace}/{NODE_NAME} {where}: odom on {odom.keyexpr} at {o.rate_hz:g} "
+              f"Hz, cmd_vel ({p.cmd_vel_type}) on {cmd.keyexpr}, plant {self.plant.__class__.__name__}",
+              file=sys.stderr)
         try:
             t0 = await self._armed(odom, cmd)
             if t0 is not None:

@@ -9,6 +9,7 @@ import sys
 import time
 from dataclasses import replace
 
+from agent.plant import CMD_VEL_TYPES, ODOM_ORIGINS, ROS2_WIRES
 from agent.zconfig import DEFAULT_ROUTER
 from sim.args import positive, robot_seconds
 from sim.fleet.live import DEFAULT_LIVE, host_port
@@ -103,7 +104,9 @@ def cmd_ros2_robot(args: argparse.Namespace) -> int:
         if spec.kind == "ros2":
             ns, odom, cmd = spec.namespace(args.robot), spec.odom_topic, spec.cmd_vel_topic
     own = spec.standin if spec.kind == "ros2" else spec.kind if spec.kind in ("sampled", "mujoco") else "sampled"
-    spec = replace(spec, kind=args.plant or own, interface="velocity")
+    spec = replace(spec, kind=args.plant or own, interface="velocity",
+                   **{k: getattr(args, k) for k in ("wire", "bridge_namespace", "cmd_vel_type", "odom_origin")
+                      if getattr(args, k) is not None})
     if args.rate:
         rate = args.rate
     opts = StandInOptions(robot=args.robot, namespace=args.namespace or ns, plant=spec, initial=initial,  # type: ignore[arg-type]
@@ -264,6 +267,14 @@ def add_ros2_robot(sub) -> None:
     r.add_argument("--plant", choices=("sampled", "mujoco"), help="what it integrates (default: the scenario's "
                    "standin, else sampled)")
     r.add_argument("--namespace", help="its ROS namespace (default: the scenario's, else ROBOT_ID)")
+    r.add_argument("--wire", choices=ROS2_WIRES, help="rmw_zenoh's wire, or a DDS robot as zenoh-bridge-ros2dds "
+                   "presents it: plain keys, no attachment (default: the scenario's plant wire, else rmw_zenoh)")
+    r.add_argument("--bridge-namespace", metavar="NS", help="with --wire bridge: the bridge's namespace, the "
+                   "first chunks of its keys (default: the scenario's, else none)")
+    r.add_argument("--cmd-vel-type", choices=CMD_VEL_TYPES, help="what it takes on cmd_vel (default: the "
+                   "scenario's, else geometry_msgs/msg/Twist)")
+    r.add_argument("--odom-origin", choices=ODOM_ORIGINS, help="start: its odom frame starts at its initial pose, "
+                   "as a robot booted there (default: the scenario's, else scenario: odom in the scenario's frame)")
     r.add_argument("--rate", type=positive, metavar="HZ", help="odom per simulated second (default: the "
                    "scenario's odom_rate_hz, else one per control step; 50 without a scenario)")
     r.add_argument("--time-scale", type=positive, default=1.0, metavar="K", help="run at real time x K")

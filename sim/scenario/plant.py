@@ -27,6 +27,11 @@ does not apply to the kind is an error, as is any field but `kind` for the model
     ros_namespace = "r1"          # default: the robot's id (topics /r1/cmd_vel, /r1/odom)
     odom_topic = "odom"
     cmd_vel_topic = "cmd_vel"
+    cmd_vel_type = "geometry_msgs/msg/Twist"  # or "geometry_msgs/msg/TwistStamped" (Jazzy's TurtleBot 4)
+    wire = "rmw_zenoh"            # or "bridge": behind zenoh-bridge-ros2dds (plain keys, CDR, no attachment)
+    bridge_namespace = ""         # wire = "bridge": the bridge's `namespace` (its keys' first chunks)
+    odom_origin = "scenario"      # odom poses in the scenario's frame, or "start": the robot's odom frame
+                                  # starts where it stands at its first odom, its initial pose in the scenario
     stale_s = 0.5                 # no new odom this long (simulated s): an odom_stale fault
     standin = "sampled"           # what stands in for it in the simulators and `pathsync ros2-robot`
     start_standin = true          # `pathsync up` starts the stand-in (false: a real robot answers)
@@ -42,7 +47,8 @@ import math
 from dataclasses import fields as dc_fields
 from typing import Any
 
-from agent.plant import INTERFACES, MODEL, PLANT_KINDS, STANDIN_KINDS, PlantSpec, Sensing
+from agent.plant import (CMD_VEL_TYPES, INTERFACES, MODEL, ODOM_ORIGINS, PLANT_KINDS, ROS2_WIRES, STANDIN_KINDS,
+                         PlantSpec, Sensing)
 from topology.fields import Errors, Table, describe
 
 COMMON = ("kind", "interface", "mass_kg", "yaw_inertia_kgm2", "belief", "sensing")
@@ -50,8 +56,10 @@ SAMPLED_FORCE = ("force_limit_N", "yaw_torque_limit_Nm", "substep_s")
 SAMPLED_VELOCITY = ("substep_s", "speed_lag_s", "yaw_rate_lag_s", "accel_limit_mps2", "yaw_accel_limit_radps2")
 MUJOCO = ("wheel_radius_m", "track_width_m", "friction", "wheel_torque_limit_Nm", "timestep_s", "wheel_kv",
           "wheel_accel_limit_mps2")
-ROS2 = ("ros_namespace", "odom_topic", "cmd_vel_topic", "stale_s", "standin", "start_standin", "odom_rate_hz")
-ROS2_STRINGS = ("ros_namespace", "odom_topic", "cmd_vel_topic")
+ROS2 = ("ros_namespace", "odom_topic", "cmd_vel_topic", "cmd_vel_type", "wire", "bridge_namespace", "odom_origin",
+        "stale_s", "standin", "start_standin", "odom_rate_hz")
+ROS2_STRINGS = ("ros_namespace", "odom_topic", "cmd_vel_topic", "bridge_namespace")
+ROS2_CHOICES = {"cmd_vel_type": CMD_VEL_TYPES, "wire": ROS2_WIRES, "odom_origin": ODOM_ORIGINS}
 SENSING = tuple(f.name for f in dc_fields(Sensing))
 BELIEF = {"mass_kg": "mass_belief_kg", "yaw_inertia_kgm2": "yaw_inertia_belief_kgm2"}
 STEP_TOL = 1e-9
@@ -117,7 +125,11 @@ def parse_plant(t: Table, dt_s: float) -> PlantSpec:
     t.finish()
     if kind == "ros2" and standin:
         values["standin"] = standin
-    spec = PlantSpec(**{k: v for k, v in values.items() if not (isinstance(v, float) and math.isnan(v))})
+    spec = PlantSpec(**{k: v for k, v in values.items()
+                        if not (isinstance(v, float) and math.isnan(v)) and v is not None})
+    if spec.kind == "ros2" and spec.bridge_namespace and spec.wire == "rmw_zenoh":
+        t.errors.add(t.field("bridge_namespace"), 'applies to wire = "bridge" only (rmw_zenoh\'s keys have no '
+                     'bridge namespace)')
     _check_steps(t, spec.standin_spec(), dt_s)
     return spec
 
@@ -132,6 +144,8 @@ def _ros2_field(t: Table, key: str) -> dict[str, Any]:
         return {}  # read with the kind
     if key == "start_standin":
         return {key: t.boolean(key)}
+    if key in ROS2_CHOICES:
+        return {key: t.string(key, choices=ROS2_CHOICES[key])}
     if key in ROS2_STRINGS:
         name = t.string(key)
         words = name.strip("/").split("/")
@@ -140,7 +154,7 @@ def _ros2_field(t: Table, key: str) -> dict[str, Any]:
             t.errors.add(t.field(key), f"must be a ROS name (letters, digits and _ between slashes, not starting "
                          f"with a digit), got {name!r}")
             return {}
-        if not name and key != "ros_namespace":
+        if not name and key not in ("ros_namespace", "bridge_namespace"):
             t.errors.add(t.field(key), "must not be empty")
             return {}
         return {key: name.strip("/")}
