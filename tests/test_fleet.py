@@ -116,6 +116,7 @@ def test_sigkill_of_the_launcher_leaves_no_child(procs, tmp_path):
     assert rec.telemetry
 
 
+@pytest.mark.campaign
 def test_late_robot_joins_and_is_synchronised(procs, tmp_path):
     out = tmp_path / "late"
     code, output = run_up(procs, out, "--late", "r3=15", "--duration", "90")

@@ -59,6 +59,7 @@ else:
 '''
 
 
+@pytest.mark.campaign
 def test_compose_services_run_the_crash_fleet_and_write_the_run_directory(procs, tmp_path):
     port = free_port()
     sc = load_scenario(CRASH)

@@ -17,6 +17,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 from fleetutil import REPO, alive, children_of, pathsync, read_json
 from sim.results.metrics import spread
@@ -85,6 +86,7 @@ def pid_watcher(robot: str, found: dict):
     return watch
 
 
+@pytest.mark.campaign
 def test_crash_survivors_resynchronise(procs, tmp_path):
     out = tmp_path / "crash"
     found: dict = {}
@@ -117,6 +119,7 @@ def test_crash_survivors_resynchronise(procs, tmp_path):
     assert_synchronised(st, survivors)
 
 
+@pytest.mark.campaign
 def test_restart_rejoins_and_fleet_resynchronises(procs, tmp_path):
     out = tmp_path / "restart"
     code, output = run_up(procs, "scenarios/faults/restart.toml", out)
@@ -150,6 +153,7 @@ def test_restart_rejoins_and_fleet_resynchronises(procs, tmp_path):
     assert_synchronised(st, ROBOTS)
 
 
+@pytest.mark.campaign
 def test_restart_resume_starts_from_the_crashed_state(procs, tmp_path):
     sc = copy_scenario(tmp_path, "restart.toml", "resume", {'state = "fresh"': 'state = "resume"'})
     out = tmp_path / "resume"

@@ -195,6 +195,7 @@ def _sim_t(ns: int, meta: dict) -> float:
     return (ns / 1e9 - meta["epoch_unix"]) * meta["time_scale"]
 
 
+@pytest.mark.campaign
 @needs_root
 def test_kernel_partition_heals(procs, tmp_path):
     """scenarios/hosts/kernel-partition.toml: r1, r2 on h1, r3, r4 on h2, partitioned in [20, 40) s."""

@@ -229,3 +229,20 @@ def test_the_loop_through_a_bridged_standin_measures_the_robot_in_the_scenarios_
     # the last odom is the state before the stand-in's last step: one step of 1 m/s at 50 Hz behind
     assert 0.0 < math.dist(measured[:2], truth[:2]) <= 1.0 / 50 + 1e-3
     assert standin.cmd == (1.0, 0.4)
+
+
+@pytest.mark.parametrize("args, line", [
+    (["--router-listen", "tcp/0.0.0.0:99999"], "pathsync up: --router-listen: 'tcp/0.0.0.0:99999' is not an endpoint "
+     "PROTOCOL/HOST:PORT (tcp, udp, tls or quic; e.g. tcp/0.0.0.0:7447)"),
+    (["--router-listen", "0.0.0.0:7447"], "pathsync up: --router-listen: '0.0.0.0:7447' is not an endpoint"),
+    (["--router-listen", "tcp/127.0.0.1:7447", "--mode", "peer"], "pathsync up: --router-listen: needs the one "
+     "router of client mode, without --secure"),
+])
+def test_a_bad_router_listen_is_one_line_and_exit_2_before_anything_starts(tmp_path: Path, args: list[str],
+                                                                          line: str) -> None:
+    r = subprocess.run([sys.executable, "-m", "sim.cli", "up", "scenarios/paper.toml", "--out", str(tmp_path / "o"),
+                        *args], capture_output=True, text=True, cwd=REPO, timeout=60)
+    assert r.returncode == 2, r.stdout + r.stderr
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith(line), lines
+    assert not (tmp_path / "o").exists()

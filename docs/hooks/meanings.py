@@ -155,6 +155,18 @@ MEANING: dict[str, dict[str, str]] = {
                                          "namespace", "default": "`odom`"},
     S + "robots.<id>.plant.cmd_vel_topic": {"meaning": "ros2: the robot's velocity command "
                                             "(geometry_msgs/msg/Twist), in its namespace", "default": "`cmd_vel`"},
+    S + "robots.<id>.plant.cmd_vel_type": {"meaning": "ros2: what cmd_vel carries: `geometry_msgs/msg/Twist`, or "
+                                           "`geometry_msgs/msg/TwistStamped` (stamped, frame `base_link`: Jazzy's "
+                                           "TurtleBot 4)", "default": "`geometry_msgs/msg/Twist`"},
+    S + "robots.<id>.plant.wire": {"meaning": "ros2: `rmw_zenoh` (its keys, tokens and attachments), or `bridge`: a "
+                                   "DDS robot behind zenoh-bridge-ros2dds (plain keys `<ns>/odom`, CDR, no "
+                                   "attachment)", "default": "`rmw_zenoh`"},
+    S + "robots.<id>.plant.bridge_namespace": {"meaning": "ros2, wire `bridge`: the bridge's `namespace`, the first "
+                                               "chunks of its keys (`<bridge ns>/<ns>/odom`)", "default": "none"},
+    S + "robots.<id>.plant.odom_origin": {"meaning": "ros2: `scenario`: odom's poses are in the scenario's frame; "
+                                          "`start`: the robot's odom frame starts where it stands at its first "
+                                          "odom, which is its initial pose in the scenario (a real robot's odom "
+                                          "starts where it booted)", "default": "`scenario`"},
     S + "robots.<id>.plant.stale_s": {"meaning": "ros2: no new odom for this long (simulated time) is an "
                                       "`odom_stale` fault: zero twist, no s sent", "default": "0.5"},
     S + "robots.<id>.plant.standin": {"meaning": "ros2: what stands in for the robot in the simulators and in "

@@ -125,6 +125,9 @@ interface = "velocity"
 ros_namespace = "r5"
 odom_topic = "odom"
 cmd_vel_topic = "cmd_vel"
+cmd_vel_type = "geometry_msgs/msg/Twist"
+wire = "rmw_zenoh"
+odom_origin = "scenario"
 stale_s = 0.5
 standin = "sampled"
 start_standin = true
@@ -136,6 +139,12 @@ speed_lag_s = 0.05
 yaw_rate_lag_s = 0.05
 accel_limit_mps2 = 20.0
 yaw_accel_limit_radps2 = 40.0
+[robots.r6.plant]
+kind = "ros2"
+wire = "bridge"
+bridge_namespace = "lab"
+cmd_vel_type = "geometry_msgs/msg/TwistStamped"
+odom_origin = "start"
 
 [comm]
 mode = "event"

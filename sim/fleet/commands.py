@@ -132,6 +132,28 @@ def cmd_record(args: argparse.Namespace) -> int:
                         connect_retry=args.connect_retry, scenario=args.scenario, start_at_unix=args.start_at)
 
 
+ENDPOINT_RE = r"(tcp|udp|tls|quic)/(\[[0-9A-Fa-f:.]+\]|[A-Za-z0-9.-]+):[0-9]{1,5}"
+
+
+def _router_listen(args: argparse.Namespace) -> tuple[str, ...]:
+    """--router-listen ENDPOINT...: checked here (one line and exit 2), for client mode without --secure."""
+    import re
+
+    eps = tuple(args.router_listen or ())
+    if not eps:
+        return ()
+    if args.mode == "peer" or args.netns or args.secure:
+        raise InputError([Problem("pathsync up", "--router-listen", "needs the one router of client mode, without "
+                                  "--secure (the run's credentials are made for its own processes) and without "
+                                  "--netns")])
+    for ep in eps:
+        m = re.fullmatch(ENDPOINT_RE, ep)
+        if m is None or not 0 < int(ep.rsplit(":", 1)[1]) < 65536:
+            raise InputError([Problem("pathsync up", "--router-listen", f"{ep!r} is not an endpoint "
+                                      "PROTOCOL/HOST:PORT (tcp, udp, tls or quic; e.g. tcp/0.0.0.0:7447)")])
+    return eps
+
+
 def _hosts_options(args: argparse.Namespace) -> dict[str, object]:
     """--hosts K --netns [--transport]: checked here, one line and exit 2 when it cannot run."""
     if not args.netns:
@@ -171,7 +193,8 @@ def cmd_up(args: argparse.Namespace) -> int:
                         late_s=late, compare_sim=not args.no_compare, publish_rate_hz=args.publish_rate,
                         compensate_delay=args.compensate_delay, stagger=args.stagger, secure=args.secure,
                         live=args.live, allow_lag=args.allow_lag, fork_server=args.fork_server,
-                        rosbag=args.rosbag or sc.ros2.enabled, **_hosts_options(args))
+                        rosbag=args.rosbag or sc.ros2.enabled, router_listen=_router_listen(args),
+                        **_hosts_options(args))
     if args.live:
         try:
             host_port(args.live)
@@ -327,6 +350,9 @@ def add_up(sub) -> None:
                    help="client: every robot links to one router (default); peer: robots link only to their "
                         "neighbours")
     u.add_argument("--port", type=int, help="router port (default: a free port)")
+    u.add_argument("--router-listen", action="append", metavar="ENDPOINT", help="the router also listens here, "
+                   "for robots and bridges off this machine (repeatable; e.g. tcp/0.0.0.0:7447; default: loopback "
+                   "only; client mode, not with --secure)")
     u.add_argument("--late", type=robot_seconds, action="append", metavar="ROBOT=SECONDS",
                    help="start this robot's process that many simulated seconds after the others")
     u.add_argument("--no-compare", action="store_true", help="skip the comparison with `pathsync sim`")

@@ -124,6 +124,7 @@ class Launcher:
         plan = self.secrets.plan if self.secrets is not None else None
         sc = self.sc
         return {"epoch_unix": self.epoch, "router_endpoint": None if self.opts.mode == "peer" else self.router_ep,
+                "router_listen": list(self.opts.router_listen),
                 "mode": self.opts.mode, "time_scale": self.opts.time_scale, "wall_time_s": time.time() - started,
                 "startup_s": self.started_s,
                 "processes": [{"role": c.role, "name": c.name, "pid": c.pid, "returncode": c.proc.returncode,
@@ -250,9 +251,10 @@ class Launcher:
             port = self.opts.port or free_port()
             self.router_ep = f"{plan.scheme() if plan else 'tcp'}/127.0.0.1:{port}"
             self.keeper = RouterKeeper(sup, self.router_ep, port, logs, self._sim_time,
-                                       lambda t, kind, detail: self._event(t, kind, "router", detail))
+                                       lambda t, kind, detail: self._event(t, kind, "router", detail),
+                                       also_listen=self.opts.router_listen)
             await self.keeper.start(READY_TIMEOUT_S)
-            self._phase_line(f"router up on {self.router_ep}")
+            self._phase_line(f"router up on {', '.join((self.router_ep, *self.opts.router_listen))}")
             rec_args = ["--connect", self.router_ep]
             monitor_conf = zenoh_config("client", connect=[self.router_ep],
                                         extra=plan.clients[MONITOR] if plan else None)

@@ -16,6 +16,7 @@ class FleetOptions:
     duration_s: float | None = None
     mode: str = "client"  # "client": a router star; "peer": robots link only to their neighbours
     port: int | None = None  # router port (default: a free one)
+    router_listen: tuple[str, ...] = ()  # endpoints the router also listens on (robots, bridges off this host)
     grace_s: float = 3.0
     late_s: dict[str, float] = field(default_factory=dict)  # robot -> simulated seconds after the epoch
     progress: bool = True

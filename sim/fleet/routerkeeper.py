@@ -48,8 +48,10 @@ class RouterKeeper:
 
     def __init__(self, sup: Supervisor, endpoint: str, port: int, logs: Path,
                  sim_time: Callable[[], float] = lambda: 0.0,
-                 on_event: Callable[[float, str, str], None] | None = None) -> None:
+                 on_event: Callable[[float, str, str], None] | None = None,
+                 also_listen: tuple[str, ...] = ()) -> None:
         self.sup, self.endpoint, self.port, self.logs = sup, endpoint, port, logs
+        self.also_listen = also_listen  # `pathsync up --router-listen`: for robots and bridges off this host
         self.sim_time = sim_time  # simulated seconds since the epoch, now
         self.on_event = on_event  # (t, kind, detail): said as an event by the launcher
         self.current: Child | None = None
@@ -61,7 +63,8 @@ class RouterKeeper:
 
     def _args(self, start_at_unix: float | None = None) -> list[str]:
         extra = ["--start-at", repr(start_at_unix)] if start_at_unix is not None else []
-        return cli_command("router", "--listen", self.endpoint, *extra)
+        listen = [a for ep in self.also_listen for a in ("--listen", ep)]
+        return cli_command("router", "--listen", self.endpoint, *listen, *extra)
 
     async def _spawn(self, start_at_unix: float | None = None) -> Child:
         self._starts += 1
