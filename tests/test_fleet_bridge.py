@@ -159,3 +159,60 @@ def test_turtlebot4_fleet_on_the_bridge_wire_converges_and_drops_malformed_odom(
         assert ros2["stale_events"] == 0 and ros2["odom_received"] > 1700, ros2
         if r != "r2":
             assert ros2["odom_dropped"] == {}, (r, ros2)
+
+
+@pytest.mark.campaign
+def test_a_robot_silent_for_a_second_is_a_stale_odom_that_comes_back_and_the_fleet_resynchronises(
+        procs, tmp_path: Path) -> None:
+    """A TurtleBot 4 whose Wi-Fi drops: r2's stand-in stopped (SIGSTOP) for 1.2 s of wall time (6 s of
+    the run at x 5), then continued.  r2's process says its odom went stale and came back; the verdict
+    names the spell and both times; r1 and r3 drop r2 and take it back; the whole fleet re-synchronises."""
+    import csv
+    import os
+    import signal
+
+    from test_fleet_ros2 import standin_pid
+
+    out = tmp_path / "dropout"
+    port = free_port()
+    p = procs.start(pathsync("up", SCENARIO, "--out", str(out), "--time-scale", "5", "--port", str(port)))
+    with open_client(f"tcp/127.0.0.1:{port}") as session:
+        wire = Wire(session)
+        assert wire.commanded.wait(120.0), "r1's controller never commanded its robot"
+        wire.close()
+        victim = standin_pid(p.pid, "r2")
+        time.sleep(4.0)  # about t = 20 s
+        os.kill(victim, signal.SIGSTOP)
+        time.sleep(1.2)
+        os.kill(victim, signal.SIGCONT)
+        output, _ = p.communicate(timeout=180)
+    assert p.returncode == 3, output.decode(errors="replace")  # the run did not go as its schedule said
+    with open(out / "events.csv") as fh:
+        events = list(csv.DictReader(fh))
+    stale = [(float(e["t"]), e["robot"]) for e in events if e["kind"] == "odom_stale"]
+    resumed = [(float(e["t"]), e["robot"]) for e in events if e["kind"] == "odom_resumed"]
+    assert [r for _, r in stale] == ["r2"] and [r for _, r in resumed] == ["r2"], (stale, resumed)
+    t_stale, t_back = stale[0][0], resumed[0][0]
+    assert 10.0 < t_stale < 40.0 and 3.0 < t_back - t_stale < 9.0, (t_stale, t_back)
+    dropped = {(e["robot"], e["detail"].split(":")[0]) for e in events if e["kind"] == "neighbour_dropped"}
+    assert {("r1", "r2"), ("r3", "r2")} <= dropped, dropped
+
+    m = read_json(out / "metrics.json")
+    reasons = m["realtime"]["reasons"]
+    assert m["realtime"]["causes"] == ["odom"], reasons
+    assert any(r.startswith(f"r2's odom went stale at t = {t_stale:.2f} s") and f"came back at t = {t_back:.2f} s"
+               in r for r in reasons), reasons
+    assert m["odom_stale"] == [{"robot": "r2", "stale_t_s": pytest.approx(t_stale), "resumed_t_s":
+                                pytest.approx(t_back), "detail": m["odom_stale"][0]["detail"]}]
+    ts = read_recording(out / "recording.mcap").timeseries(tuple(NOMINAL))
+    during = (ts.t > t_stale + 0.2) & (ts.t < t_back - 0.2)
+    s2 = ts["s"][during, ts.robots.index("r2")]
+    assert np.nanmax(s2) - np.nanmin(s2) < 1e-9  # r2's controller did not step on a frozen odom
+    after = (ts.t > t_back + 2.0) & (ts.t < t_back + 3.0)
+    last = (ts.t > DURATION_S - 1.0 - 1e-9) & (ts.t < DURATION_S + 1e-9)
+    gap, final = float(np.median(spread(ts)[after])), float(np.median(spread(ts)[last]))
+    print(f"stale {t_stale:.2f} s, back {t_back:.2f} s; spread {gap:.3g} after, {final:.3g} at the end; {reasons}")
+    assert final < 1e-2 and final < 0.2 * gap  # r2 back in the formation, all four synchronised
+    fleet_v = ds_dt(ts, DURATION_S)
+    for r, v in fleet_v.items():
+        assert abs(v - NOMINAL[r]) < 0.02 * NOMINAL[r], (r, v)
