@@ -282,8 +282,8 @@ def add_agent(sub) -> None:
 
 
 def add_ros2_robot(sub) -> None:
-    r = sub.add_parser("ros2-robot", help="run a stand-in ROS 2 differential-drive robot on rmw_zenoh's wire "
-                       "(cmd_vel in, odom out)")
+    r = sub.add_parser("ros2-robot", help="run a stand-in ROS 2 differential-drive robot on rmw_zenoh's wire, "
+                       "or on zenoh-bridge-ros2dds' (cmd_vel in, odom out)")
     r.add_argument("robot", metavar="ROBOT_ID")
     r.add_argument("--scenario", help="take the robot's initial state, plant and ROS names from this scenario "
                    "(default: a robot at the origin, at rest, on the sampled velocity plant's defaults)")
