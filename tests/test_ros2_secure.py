@@ -4,16 +4,20 @@ ROS 2 tokens.  A real router with the fleet's access control, real sessions with
 from __future__ import annotations
 
 import os
+import subprocess
 import time
 
 import pytest
 import zenoh
 
+from agent import ros2msgs
 from agent.config import Ros2Settings
+from agent.ros2plantkeys import ODOMETRY, plant_keys
 from agent.ros2topics import declared_keys, node_token
-from fleetutil import pathsync
+from fleetutil import REPO, pathsync
 from sim.fleet.launcher import free_port
-from sim.fleet.secure import RECORDER, ROUTER, SecretsDir, access_control, robot_user
+from sim.fleet.secure import (MONITOR, RECORDER, ROUTER, SecretsDir, access_control, node_topics, plan, robot_user,
+                              ros2_keys, ros2_plant_keys, standin_user, standins, user_of)
 from sim.scenario import load_scenario
 from test_fleet import PAPER
 from test_secure import client, open_when_up
@@ -72,3 +76,115 @@ def test_r2_cannot_publish_on_r1s_ros2_topics_nor_claim_its_node(procs):
                 t.undeclare()
     assert [p for _, p in heard] == [b"real"] * 20
     assert sorted(set(tokens)) == sorted({node, odom_token})
+
+
+# -- kind = "ros2" robots under --secure: the agent's end and the stand-in's end of each loop -----------
+PLANTS = REPO / "scenarios" / "plants"
+PAPER_ROS2, TURTLEBOT4 = PLANTS / "paper-ros2.toml", PLANTS / "turtlebot4.toml"
+
+
+def rules_of(acl: dict, user: str) -> dict[str, dict]:
+    """user's rules by id, without the user's prefix ('plant_send', ...)."""
+    ids = next(p["rules"] for p in acl["policies"] if p["id"] == user)
+    by_id = {r["id"]: r for r in acl["rules"]}
+    return {rid.split("/", 1)[1]: by_id[rid] for rid in ids}
+
+
+def ingress_puts(acl: dict, user: str) -> list[str]:
+    return [k for r in rules_of(acl, user).values() if r["flows"] == ["ingress"] and "put" in r["messages"]
+            for k in r["key_exprs"]]
+
+
+@pytest.mark.parametrize("path", [PAPER_ROS2, TURTLEBOT4], ids=["rmw_zenoh", "bridge"])
+def test_each_end_of_a_ros2_loop_gets_the_rules_of_its_own_keys(path):
+    sc = load_scenario(path)
+    acl = access_control(sc)
+    plants = ros2_plant_keys(sc)
+    assert sorted(plants) == list(sc.robot_ids)
+    for robot in sc.robot_ids:
+        spec = sc.robot(robot).plant
+        hashes = {t: ros2msgs.type_hash(t, sc.ros2.distribution) for t in (ODOMETRY, spec.cmd_vel_type)}
+        k = plant_keys(robot, spec, sc.ros2.domain_id, hashes)
+        assert plants[robot] == k
+        agent, standin = rules_of(acl, robot_user(robot)), rules_of(acl, standin_user(robot))
+        for rules, end, other in ((agent, k.controller, k.robot), (standin, k.robot, k.controller)):
+            assert rules["plant_send"]["key_exprs"] == [end.put]
+            assert rules["plant_declare"]["key_exprs"] == [end.hear]
+            assert rules["plant_hear"]["key_exprs"] == [end.hear]
+            assert sorted(rules["plant_send_to"]["key_exprs"]) == sorted({end.put, other.hear})
+            assert rules.get("plant_tokens", {"key_exprs": []})["key_exprs"] == list(end.tokens)
+        # the stand-in has its loop's rules and nothing else: none of pathsync's keys
+        assert sorted(standin) == ["plant_declare", "plant_hear", "plant_send", "plant_send_to", "plant_tokens"]
+        assert not any(key.startswith("pathsync/") for r in standin.values() for key in r["key_exprs"])
+    if path == TURTLEBOT4:  # plain keys behind the bridge; the agent declares no token there
+        assert rules_of(acl, "robot-r3")["plant_send"]["key_exprs"] == ["r3/cmd_vel"]
+        assert rules_of(acl, "standin-r3")["plant_send"]["key_exprs"] == ["r3/odom"]
+        assert "plant_tokens" not in rules_of(acl, "robot-r3")
+        assert rules_of(acl, "standin-r3")["plant_tokens"]["key_exprs"] == [
+            "@/*/@ros2_lv/MP/r3§odom/nav_msgs§msg§Odometry/*",
+            "@/*/@ros2_lv/MS/r3§cmd_vel/geometry_msgs§msg§TwistStamped/*"]
+    else:
+        assert rules_of(acl, "robot-r3")["plant_hear"]["key_exprs"] == ["0/r3/odom/*/*"]
+
+
+@pytest.mark.parametrize("path, ros2", [(PAPER_ROS2, None), (TURTLEBOT4, None), (PAPER_ROS2, "rmw_zenoh"),
+                                        (TURTLEBOT4, "bridge")])
+def test_no_process_may_put_on_another_robots_loop_nor_on_its_own_robots_end(path, ros2):
+    """Every put a user may make (its ingress put rules), against every data key of every loop: robot-i
+    and standin-i reach only their own end of loop i; with [ros2] on, the agent's node is left without
+    odom and cmd_vel (agent.process), so its node's keys do not take in its robot's odom."""
+    sc = load_scenario(path)
+    if ros2:
+        sc = sc.replace(ros2=Ros2Settings(enabled=True, mode=ros2))
+    acl = access_control(sc)
+    plants = ros2_plant_keys(sc)
+    for user in (u for s in acl["subjects"] for u in s["usernames"]):
+        mine = ingress_puts(acl, user)
+        for robot, k in plants.items():
+            for key, owner in ((k.controller.put, robot_user(robot)), (k.robot.put, standin_user(robot))):
+                may = any(zenoh.KeyExpr(m).intersects(zenoh.KeyExpr(key)) for m in mine)
+                assert may == (user == owner), (user, key, mine)
+    if ros2:
+        assert sorted(ros2_keys(sc)["r1"][0]) == sorted(k for k, _ in declared_keys(
+            sc.robot_config("r1"), sc.ros2, ("gamma", "s", "path")).values())
+        assert node_topics(sc, "r1") == ("gamma", "s", "path")
+
+
+def test_the_plan_makes_a_login_for_each_standin_it_starts(tmp_path):
+    sc = load_scenario(TURTLEBOT4)
+    p = plan(sc, secrets_dir="x")
+    assert sorted(p.users) == sorted([MONITOR, RECORDER, *(f"{pre}-r{i}" for pre in ("robot", "standin")
+                                                             for i in range(1, 5))])
+    assert len({c["transport/auth/usrpwd/password"] for c in p.clients.values()}) == 10
+    assert "standin-r2.json" in p.files and "standin-r2:" in p.files["users.txt"]
+    assert user_of("ros2-robot", "r2") == "standin-r2" and user_of("agent", "r2") == "robot-r2"
+    assert (user_of("router", "router"), user_of("recorder", "recorder")) == (ROUTER, RECORDER)
+    with pytest.raises(ValueError, match=r"^--secure has no credentials for a 'live' process$"):
+        user_of("live", "live")
+    # r2 a real robot: no stand-in of it is started, none logs in
+    text = TURTLEBOT4.read_text().replace('"../topologies/ring4.toml"', repr(str(REPO / "scenarios/topologies/ring4.toml")))
+    real = tmp_path / "real.toml"
+    real.write_text(text + "\n[robots.r2.plant]\nstart_standin = false\n")
+    sc = load_scenario(real)
+    assert standins(sc) == ("r1", "r3", "r4")
+    assert standin_user("r2") not in plan(sc, secrets_dir="x").users
+    assert standin_user("r2") not in {s["id"] for s in access_control(sc)["subjects"]}
+
+
+def test_secure_refuses_a_real_ros2_robot_in_one_line(tmp_path):
+    text = TURTLEBOT4.read_text().replace('"../topologies/ring4.toml"', repr(str(REPO / "scenarios/topologies/ring4.toml")))
+    real = tmp_path / "real.toml"
+    real.write_text(text.replace("start_standin = true ", "start_standin = false"))
+    r = subprocess.run([*pathsync("up", str(real), "--secure", "--out", str(tmp_path / "run"))],
+                       capture_output=True, text=True, cwd=REPO, timeout=60)
+    assert r.returncode == 2, r.stdout + r.stderr
+    assert r.stderr.splitlines() == [
+        f"{real}: robots.r1.plant.start_standin: is false: --secure makes this run's credentials in a temporary "
+        "directory, removed at the end, and a real robot's bridge or router cannot log in with them (run without "
+        "--secure, or start_standin = true)"]
+    assert not (tmp_path / "run").exists()
+    r = subprocess.run([*pathsync("up", str(TURTLEBOT4), "--mode", "peer", "--out", str(tmp_path / "run"))],
+                       capture_output=True, text=True, cwd=REPO, timeout=60)
+    assert r.returncode == 2, r.stdout + r.stderr
+    assert r.stderr.splitlines() == [f'{TURTLEBOT4}: robots.r1.plant: kind = "ros2" robots run in client mode on '
+                                     "one host (not --mode peer, not --netns)"]

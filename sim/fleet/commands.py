@@ -181,10 +181,15 @@ def cmd_up(args: argparse.Namespace) -> int:
         raise InputError([Problem(args.scenario, "faults.router", "needs the one router of client mode on one host "
                                   "(not --mode peer, not --netns)")])
     ros2 = [r.id for r in sc.robots if r.plant.kind == "ros2"]
-    if ros2 and (args.mode == "peer" or args.netns or args.secure):
+    if ros2 and (args.mode == "peer" or args.netns):
         raise InputError([Problem(args.scenario, f"robots.{ros2[0]}.plant", 'kind = "ros2" robots run in client mode '
-                                  "on one host, without --secure (their ROS 2 keys are outside the fleet's access "
-                                  "control)")])
+                                  "on one host (not --mode peer, not --netns)")])
+    real = [r.id for r in sc.robots if r.plant.kind == "ros2" and not r.plant.start_standin]
+    if real and args.secure:
+        raise InputError([Problem(args.scenario, f"robots.{real[0]}.plant.start_standin", "is false: --secure makes "
+                                  "this run's credentials in a temporary directory, removed at the end, and a real "
+                                  "robot's bridge or router cannot log in with them (run without --secure, or "
+                                  "start_standin = true)")])
     if args.live and (args.secure or args.mode == "peer"):
         raise InputError([Problem("pathsync up", "--live", "works in client mode without --secure only")])
     if opts.netns and sc.hosts:  # the scenario places its robots itself

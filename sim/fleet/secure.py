@@ -9,11 +9,19 @@ them and applies `access_control` with `default_permission: "deny"`:
                 epoch, and sees the liveliness tokens of its neighbours only
     recorder    subscribes to everything of the fleet (data and liveliness); puts nothing
 
+    monitor     (the launcher's own session) puts the epoch and events; subscribes to
+                telemetry and liveliness
+    standin-<id> the stand-in of a `kind = "ros2"` robot (`pathsync ros2-robot`, start_standin = true):
+                puts its robot's odom, hears its cmd_vel, declares its robot's tokens; nothing of pathsync's
+
 With ROS 2 on ([ros2] or `--ros2`), a robot may also put on its own ROS 2 data keys and declare its own
 node and publisher tokens (agent.ros2topics.declared_keys: exact keys, its namespace and topics
 only), and the recorder may hear them; no robot may put on another's ROS 2 topics.
-    monitor     (the launcher's own session) puts the epoch and events; subscribes to
-                telemetry and liveliness
+
+A `kind = "ros2"` robot's agent and its stand-in each get the rules of their end of the loop, from
+agent.ros2plantkeys.plant_keys (the one place these keys are made): the agent puts on its own
+cmd_vel and hears its own odom, the stand-in the other way round, each declares the tokens of its
+own end only.  No agent puts on another robot's cmd_vel, no stand-in on another's odom.
 
 ACL flows are seen from the router: `ingress` is what a process sends to the
 router (its puts, its declarations), `egress` what the router forwards to it.
@@ -42,6 +50,7 @@ from pathlib import Path
 from typing import Any
 
 from agent.messages import all_keys, alive_key, epoch_key, events_key, s_key, telemetry_key
+from agent.ros2plantkeys import ODOMETRY, EndKeys, PlantKeys, plant_keys
 from agent.zconfig import EXTRA_ENV
 from sim.scenario import Scenario
 
@@ -76,9 +85,31 @@ def robot_user(robot: str) -> str:
     return f"robot-{robot}"
 
 
+def standin_user(robot: str) -> str:
+    """The username of a ros2 robot's stand-in: a prefix no other user has ('robot-', 'recorder', 'monitor')."""
+    return f"standin-{robot}"
+
+
 def user_of(role: str, name: str) -> str:
-    """The username (or ROUTER) of a launcher's child: role 'router', 'recorder', 'monitor' or 'agent' (name: the robot)."""
-    return {"router": ROUTER, "recorder": RECORDER, "monitor": MONITOR}.get(role) or robot_user(name)
+    """The username (or ROUTER) of a launcher's child: role 'router', 'recorder', 'monitor', 'agent' or
+    'ros2-robot' (name: the robot)."""
+    named = {"router": ROUTER, "recorder": RECORDER, "monitor": MONITOR}
+    if role in named:
+        return named[role]
+    by_robot = {"agent": robot_user, "ros2-robot": standin_user}
+    if role not in by_robot:
+        raise ValueError(f"--secure has no credentials for a {role!r} process")
+    return by_robot[role](name)
+
+
+def standins(sc: Scenario) -> tuple[str, ...]:
+    """The robots whose stand-in `pathsync up` starts (kind = "ros2", start_standin = true)."""
+    return tuple(r.id for r in sc.robots if r.plant.kind == "ros2" and r.plant.start_standin)
+
+
+def real_ros2_robots(sc: Scenario) -> tuple[str, ...]:
+    """The kind = "ros2" robots with start_standin = false: a real robot (or its bridge) must log in."""
+    return tuple(r.id for r in sc.robots if r.plant.kind == "ros2" and not r.plant.start_standin)
 
 
 def _rule(rid: str, flow: str, messages: list[str], keys: list[str]) -> dict[str, Any]:
@@ -102,6 +133,7 @@ def access_control(sc: Scenario, monitor_puts: tuple[str, ...] = ()) -> dict[str
 
     everything = [all_keys(f)]
     ros2 = ros2_keys(sc)
+    plants = ros2_plant_keys(sc)
     for robot in sc.robot_ids:
         u = robot_user(robot)
         nb = list(sc.topology.neighbours(robot))
@@ -119,7 +151,11 @@ def access_control(sc: Scenario, monitor_puts: tuple[str, ...] = ()) -> dict[str
             _rule(f"{u}/hear", "egress", ["put"], hear),
             *([_rule(f"{u}/see_alive", "egress", ["liveliness_token"], [alive_key(f, j) for j in nb])] if nb else []),
             *(_ros2_rules(u, *ros2[robot]) if robot in ros2 else []),
+            *(_plant_rules(u, plants[robot].controller, plants[robot].robot) if robot in plants else []),
         ])
+    for robot in standins(sc):
+        u = standin_user(robot)
+        policy(u, _plant_rules(u, plants[robot].robot, plants[robot].controller))
     ros2_data = [k for data, _ in ros2.values() for k in data]
     ros2_tokens = [k for _, tokens in ros2.values() for k in tokens]
     policy(RECORDER, [
@@ -155,10 +191,43 @@ def ros2_keys(sc: Scenario) -> dict[str, tuple[list[str], list[str]]]:
     out = {}
     for robot in sc.robot_ids:
         cfg = sc.robot_config(robot)
-        keys = declared_keys(cfg, sc.ros2)
+        keys = declared_keys(cfg, sc.ros2, node_topics(sc, robot))
         node = [] if sc.ros2.mode == "bridge" else [node_token(cfg, sc.ros2).keyexpr]
         out[robot] = ([k for k, _ in keys.values()], node + [t for _, t in keys.values()])
     return out
+
+
+def node_topics(sc: Scenario, robot: str) -> tuple[str, ...]:
+    """The topics a robot's [ros2] node publishes: all of agent.ros2topics.TOPICS, but a ros2 plant's robot
+    leaves odom and cmd_vel to its plant (agent.process: its robot's own topics, not the node's)."""
+    from agent.ros2topics import TOPICS
+
+    own = ("odom", "cmd_vel") if sc.robot(robot).plant.kind == "ros2" else ()
+    return tuple(t for t in TOPICS if t not in own)
+
+
+def ros2_plant_keys(sc: Scenario) -> dict[str, PlantKeys]:
+    """robot -> the keys of both ends of its loop (agent.ros2plantkeys), for each kind = "ros2" robot.
+
+    Their domain and type store are the [ros2] table's, also when [ros2] is not enabled (agent.process)."""
+    from agent import ros2msgs
+
+    out = {}
+    for r in sc.robots:
+        if r.plant.kind == "ros2":
+            hashes = {t: ros2msgs.type_hash(t, sc.ros2.distribution) for t in (ODOMETRY, r.plant.cmd_vel_type)}
+            out[r.id] = plant_keys(r.id, r.plant, sc.ros2.domain_id, hashes)
+    return out
+
+
+def _plant_rules(u: str, end: EndKeys, other: EndKeys) -> list[dict[str, Any]]:
+    """One end of a ros2 robot's loop: it puts on its data key (and is told who listens there: the other
+    end's subscriber), subscribes to its hear key and is sent what is put there, declares its own tokens."""
+    return [_rule(f"{u}/plant_send", "ingress", ["put"], [end.put]),
+            _rule(f"{u}/plant_send_to", "egress", ["declare_subscriber"], sorted({end.put, other.hear})),
+            _rule(f"{u}/plant_declare", "ingress", ["declare_subscriber"], [end.hear]),
+            _rule(f"{u}/plant_hear", "egress", ["put"], [end.hear]),
+            *([_rule(f"{u}/plant_tokens", "ingress", ["liveliness_token"], list(end.tokens))] if end.tokens else [])]
 
 
 def _ros2_rules(u: str, data: list[str], tokens: list[str]) -> list[dict[str, Any]]:
@@ -172,7 +241,8 @@ def _ros2_rules(u: str, data: list[str], tokens: list[str]) -> list[dict[str, An
 class SecurePlan:
     """Zenoh config entries (key path -> JSON value) of the router and of each process, and the files they name.
 
-    `clients` is keyed by username: robot_user(id) for each robot, RECORDER and MONITOR.  `files` maps a file name
+    `clients` is keyed by username: robot_user(id) for each robot, standin_user(id) for each stand-in the
+    launcher starts, RECORDER and MONITOR.  `files` maps a file name
     in the secrets directory to its text (the users dictionary and one config file per process);
     the TLS certificates are not in it (`make_certificates` writes them)."""
 
@@ -203,7 +273,7 @@ def plan(sc: Scenario, *, secrets_dir: str, tls: bool = True, monitor_puts: tupl
     """Credentials (fresh, from `secrets`), the ACL and the config entries of every process of this fleet.
 
     `secrets_dir` is where the processes will find the files, as they see it."""
-    users = tuple(robot_user(r) for r in sc.robot_ids) + (RECORDER, MONITOR)
+    users = tuple(robot_user(r) for r in sc.robot_ids) + tuple(standin_user(r) for r in standins(sc)) + (RECORDER, MONITOR)
     passwords = {user: secrets.token_urlsafe(24) for user in users}  # [A-Za-z0-9_-]: never a ':'
     d = secrets_dir
     router: dict[str, Any] = {
