@@ -3,6 +3,7 @@ ROS 2 tokens.  A real router with the fleet's access control, real sessions with
 
 from __future__ import annotations
 
+import json
 import os
 import subprocess
 import time
@@ -11,6 +12,7 @@ import pytest
 import zenoh
 
 from agent import ros2msgs
+from agent.messages import all_keys, s_key
 from agent.config import Ros2Settings
 from agent.ros2plantkeys import ODOMETRY, plant_keys
 from agent.ros2topics import declared_keys, node_token
@@ -188,3 +190,80 @@ def test_secure_refuses_a_real_ros2_robot_in_one_line(tmp_path):
     assert r.returncode == 2, r.stdout + r.stderr
     assert r.stderr.splitlines() == [f'{TURTLEBOT4}: robots.r1.plant: kind = "ros2" robots run in client mode on '
                                      "one host (not --mode peer, not --netns)"]
+
+
+def until(cond, timeout_s: float = 5.0) -> bool:
+    deadline = time.monotonic() + timeout_s
+    while not cond() and time.monotonic() < deadline:
+        time.sleep(0.02)
+    return cond()
+
+
+def tell_everyone_of_every_subscriber(sd: SecretsDir) -> None:
+    """The router's rules, plus: every user is told of every subscriber.  A session then sends its puts
+    to the router whoever listens, as a client that ignores what it is told could: what is refused is
+    refused by the ingress rules, not only because the forger never learnt that anyone listens."""
+    assert sd.path is not None
+    f = sd.path / f"{ROUTER}.json"
+    router = json.loads(f.read_text())
+    acl = router["access_control"]
+    acl["rules"].append({"id": "told", "permission": "allow", "flows": ["egress"], "messages": ["declare_subscriber"],
+                         "key_exprs": ["**"]})
+    for p in acl["policies"]:
+        p["rules"].append("told")
+    f.write_text(json.dumps(router))
+
+
+@pytest.mark.parametrize("path, told", [(PAPER_ROS2, False), (TURTLEBOT4, False), (TURTLEBOT4, True)],
+                         ids=["rmw_zenoh", "bridge", "bridge-told-of-every-subscriber"])
+def test_through_a_real_router_each_end_reaches_only_its_own_robots_other_end(procs, path, told):
+    """robot-r1's cmd_vel reaches standin-r1, and its forged cmd_vel for r2 does not reach standin-r2;
+    standin-r2's odom reaches robot-r2, standin-r1's forged odom for r2 does not; a stand-in's put on
+    pathsync's s keys reaches neither the recorder nor the robot's neighbour.  Sessions subscribe as the
+    two ends do (the patterns of agent.ros2plantkeys)."""
+    sc = load_scenario(path)
+    f, k1, k2 = sc.fleet, *(ros2_plant_keys(sc)[r] for r in ("r1", "r2"))
+    heard: dict[str, list[tuple[str, bytes]]] = {n: [] for n in ("standin-r1", "standin-r2", "robot-r2", "recorder")}
+
+    def into(name: str):
+        return lambda s: heard[name].append((str(s.key_expr), s.payload.to_bytes()))
+
+    def put_all(pubs, payload: bytes) -> None:
+        for _ in range(20):
+            for p in pubs:
+                p.put(payload)
+            time.sleep(0.01)
+
+    with SecretsDir(sc) as sd:
+        if told:
+            tell_everyone_of_every_subscriber(sd)
+        ep = f"tls/127.0.0.1:{free_port()}"
+        procs.start(pathsync("router", "--listen", ep), env=dict(os.environ, **sd.env(ROUTER)))
+        with (open_when_up(client(sd, ep, RECORDER)) as rec, zenoh.open(client(sd, ep, robot_user("r1"))) as r1,
+              zenoh.open(client(sd, ep, robot_user("r2"))) as r2, zenoh.open(client(sd, ep, standin_user("r1"))) as s1,
+              zenoh.open(client(sd, ep, standin_user("r2"))) as s2):
+            subs = [s1.declare_subscriber(k1.robot.hear, into("standin-r1")),
+                    s2.declare_subscriber(k2.robot.hear, into("standin-r2")),
+                    r2.declare_subscriber(k2.controller.hear, into("robot-r2")),
+                    r2.declare_subscriber(s_key(f, "r1"), into("robot-r2")),  # r1 is r2's neighbour
+                    rec.declare_subscriber(all_keys(f), into("recorder"))]
+            time.sleep(0.5)
+            forged = [r1.declare_publisher(k2.controller.put),  # r2's cmd_vel
+                      s1.declare_publisher(k2.robot.put),  # r2's odom
+                      s1.declare_publisher(s_key(f, "r1")), s1.declare_publisher(s_key(f, "r2"))]
+            time.sleep(0.5)
+            put_all(forged, b"forged")
+            time.sleep(0.5)
+            assert heard == {n: [] for n in heard}  # refused at the router
+            real = [r1.declare_publisher(k1.controller.put), s2.declare_publisher(k2.robot.put),
+                    r1.declare_publisher(s_key(f, "r1"))]
+            time.sleep(0.5)
+            put_all(real, b"real")
+            until(lambda: [len(heard[n]) for n in ("standin-r1", "robot-r2", "recorder")] == [20, 40, 20])
+            for x in subs + forged + real:
+                x.undeclare()
+    assert heard["standin-r1"] == [(k1.controller.put, b"real")] * 20
+    assert heard["standin-r2"] == []
+    assert set(heard["robot-r2"]) == {(s_key(f, "r1"), b"real"), (k2.robot.put, b"real")}
+    assert len(heard["robot-r2"]) == 40
+    assert heard["recorder"] == [(s_key(f, "r1"), b"real")] * 20
