@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import subprocess
 import time
 
@@ -16,7 +17,7 @@ from agent.messages import all_keys, s_key
 from agent.config import Ros2Settings
 from agent.ros2plantkeys import ODOMETRY, plant_keys
 from agent.ros2topics import declared_keys, node_token
-from fleetutil import REPO, pathsync
+from fleetutil import REPO, pathsync, read_json
 from sim.fleet.launcher import free_port
 from sim.fleet.secure import (MONITOR, RECORDER, ROUTER, SecretsDir, access_control, node_topics, plan, robot_user,
                               ros2_keys, ros2_plant_keys, standin_user, standins, user_of)
@@ -267,3 +268,32 @@ def test_through_a_real_router_each_end_reaches_only_its_own_robots_other_end(pr
     assert set(heard["robot-r2"]) == {(s_key(f, "r1"), b"real"), (k2.robot.put, b"real")}
     assert len(heard["robot-r2"]) == 40
     assert heard["recorder"] == [(s_key(f, "r1"), b"real")] * 20
+
+
+TB4_SPEEDS = {"r1": 0.05, "r2": 0.10, "r3": 0.15, "r4": 0.20}  # r_i * va_hat (m/s)
+
+
+def test_the_turtlebot4_fleet_converges_with_secure(procs, tmp_path):
+    """`pathsync up scenarios/plants/turtlebot4.toml --secure`: four stand-ins on the bridge's wire, each
+    logged in as its own user; the loops close through the router's rules and the fleet converges
+    (spread 5e-3 at 60 s in the run this bound was set from, speeds within 0.3 %)."""
+    out = tmp_path / "tb4"
+    p = procs.start(pathsync("up", str(TURTLEBOT4), "--secure", "--time-scale", "5", "--duration", "60",
+                             "--out", str(out)))
+    output, _ = p.communicate(timeout=120)
+    text = output.decode(errors="replace")
+    assert p.returncode == 0, text
+    metrics = read_json(out / "metrics.json")
+    print("secure turtlebot4 fleet:", metrics["final_spread"], metrics["final_speed_mps"])
+    assert metrics["final_spread"] < 1e-2, text
+    for r, v in TB4_SPEEDS.items():
+        assert abs(metrics["final_speed_mps"][r] - v) < 0.02 * v, (r, metrics["final_speed_mps"])
+    meta = read_json(out / "meta.json")
+    assert meta["secure"]["users"] == sorted([MONITOR, RECORDER, *(f"{pre}-{r}" for pre in ("robot", "standin")
+                                                                  for r in TB4_SPEEDS)])
+    assert meta["router_endpoint"].startswith("tls/127.0.0.1:")
+    assert all(c["returncode"] in (0, -15) for c in meta["processes"]), meta["processes"]
+    for r in TB4_SPEEDS:  # each stand-in took its robot's commands, 20 a second for 60 s
+        log = (out / "logs" / f"{r}.ros2-robot.log").read_text()
+        got = re.search(r"(\d+) cmd_vel received, dropped \{\}", log)
+        assert got is not None and int(got.group(1)) > 1150, log
