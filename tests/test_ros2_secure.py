@@ -153,6 +153,12 @@ def test_no_process_may_put_on_another_robots_loop_nor_on_its_own_robots_end(pat
         assert node_topics(sc, "r1") == ("gamma", "s", "path")
 
 
+def turtlebot4_text() -> str:
+    """turtlebot4.toml's text, its topology named by an absolute path (for a copy elsewhere)."""
+    ring = repr(str(REPO / "scenarios/topologies/ring4.toml"))
+    return TURTLEBOT4.read_text().replace('"../topologies/ring4.toml"', ring)
+
+
 def test_the_plan_makes_a_login_for_each_standin_it_starts(tmp_path):
     sc = load_scenario(TURTLEBOT4)
     p = plan(sc, secrets_dir="x")
@@ -165,7 +171,7 @@ def test_the_plan_makes_a_login_for_each_standin_it_starts(tmp_path):
     with pytest.raises(ValueError, match=r"^--secure has no credentials for a 'live' process$"):
         user_of("live", "live")
     # r2 a real robot: no stand-in of it is started, none logs in
-    text = TURTLEBOT4.read_text().replace('"../topologies/ring4.toml"', repr(str(REPO / "scenarios/topologies/ring4.toml")))
+    text = turtlebot4_text()
     real = tmp_path / "real.toml"
     real.write_text(text + "\n[robots.r2.plant]\nstart_standin = false\n")
     sc = load_scenario(real)
@@ -175,7 +181,7 @@ def test_the_plan_makes_a_login_for_each_standin_it_starts(tmp_path):
 
 
 def test_secure_refuses_a_real_ros2_robot_in_one_line(tmp_path):
-    text = TURTLEBOT4.read_text().replace('"../topologies/ring4.toml"', repr(str(REPO / "scenarios/topologies/ring4.toml")))
+    text = turtlebot4_text()
     real = tmp_path / "real.toml"
     real.write_text(text.replace("start_standin = true ", "start_standin = false"))
     r = subprocess.run([*pathsync("up", str(real), "--secure", "--out", str(tmp_path / "run"))],

@@ -273,7 +273,7 @@ def plan(sc: Scenario, *, secrets_dir: str, tls: bool = True, monitor_puts: tupl
     """Credentials (fresh, from `secrets`), the ACL and the config entries of every process of this fleet.
 
     `secrets_dir` is where the processes will find the files, as they see it."""
-    users = tuple(robot_user(r) for r in sc.robot_ids) + tuple(standin_user(r) for r in standins(sc)) + (RECORDER, MONITOR)
+    users = (*(robot_user(r) for r in sc.robot_ids), *(standin_user(r) for r in standins(sc)), RECORDER, MONITOR)
     passwords = {user: secrets.token_urlsafe(24) for user in users}  # [A-Za-z0-9_-]: never a ':'
     d = secrets_dir
     router: dict[str, Any] = {
