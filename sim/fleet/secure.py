@@ -8,7 +8,6 @@ them and applies `access_control` with `default_permission: "deny"`:
                 own liveliness token; subscribes to its neighbours' s keys and to the
                 epoch, and sees the liveliness tokens of its neighbours only
     recorder    subscribes to everything of the fleet (data and liveliness); puts nothing
-
     monitor     (the launcher's own session) puts the epoch and events; subscribes to
                 telemetry and liveliness
     standin-<id> the stand-in of a `kind = "ros2"` robot (`pathsync ros2-robot`, start_standin = true):
@@ -105,11 +104,6 @@ def user_of(role: str, name: str) -> str:
 def standins(sc: Scenario) -> tuple[str, ...]:
     """The robots whose stand-in `pathsync up` starts (kind = "ros2", start_standin = true)."""
     return tuple(r.id for r in sc.robots if r.plant.kind == "ros2" and r.plant.start_standin)
-
-
-def real_ros2_robots(sc: Scenario) -> tuple[str, ...]:
-    """The kind = "ros2" robots with start_standin = false: a real robot (or its bridge) must log in."""
-    return tuple(r.id for r in sc.robots if r.plant.kind == "ros2" and not r.plant.start_standin)
 
 
 def _rule(rid: str, flow: str, messages: list[str], keys: list[str]) -> dict[str, Any]:
