@@ -27,12 +27,11 @@ from agent.ros2plant import OdomAnchor, Ros2Drive, Ros2Plant, odom_state
 from agent.ros2plantkeys import plant_keys
 from agent.ros2robot import StandIn, StandInOptions
 from agent.zconfig import zenoh_config
+from test_ros2_robots import check
 
 REPO = Path(__file__).resolve().parent.parent
 ODOM = ros2msgs.ODOMETRY
 STAMPED = ros2msgs.TWIST_STAMPED
-HEAD = (REPO / "scenarios/plants/paper-velocity.toml").read_text().split("# The same fleet as velocity")[0] \
-    .replace('"../topologies/ring4.toml"', repr(str(REPO / "scenarios/topologies/ring4.toml")).replace("'", '"'))
 BRIDGED = PlantSpec(kind="ros2", interface="velocity", wire="bridge", bridge_namespace="lab", cmd_vel_type=STAMPED,
                     odom_origin="start", speed_lag_s=0.05, yaw_rate_lag_s=0.05)
 HASHES = {t: ros2msgs.type_hash(t) for t in (ODOM, ros2msgs.TWIST, STAMPED)}
@@ -49,12 +48,10 @@ HASHES = {t: ros2msgs.type_hash(t) for t in (ODOM, ros2msgs.TWIST, STAMPED)}
     ('kind = "sampled"\nwire = "bridge"\n', 'plant.wire: does not apply to kind = "sampled"'),
 ])
 def test_a_bad_bridge_field_is_one_line_and_exit_2(tmp_path: Path, plant: str, line: str) -> None:
-    f = tmp_path / "s.toml"
-    f.write_text(HEAD + "[plant]\n" + plant)
-    r = subprocess.run([sys.executable, "-m", "sim.cli", "check", str(f)], capture_output=True, text=True, cwd=REPO)
+    r = check(tmp_path, plant)
     assert r.returncode == 2, r.stdout + r.stderr
     lines = r.stderr.strip().splitlines()
-    assert len(lines) == 1 and lines[0].startswith(f"{f}: {line}"), lines
+    assert len(lines) == 1 and lines[0].startswith(f"{tmp_path / 's.toml'}: {line}"), lines
 
 
 def test_the_scenario_reads_the_bridge_fields_and_resolves_them() -> None:
